@@ -1,0 +1,37 @@
+//! Subcommands of the `inflink` binary: each parses its own arguments and calls the library.
+
+pub mod info;
+pub mod sim;
+
+use anyhow::Context;
+use inflink::outfile::OutputFile;
+use std::io::Write;
+use std::path::Path;
+
+/// Writes an 8-bit gray or RGB image as a PNG, atomically.
+pub fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgb: bool,
+    pixels: &[u8],
+    force: bool,
+) -> anyhow::Result<()> {
+    use image::ImageEncoder;
+    let mut out = OutputFile::create(path, force)?;
+    let color = if rgb {
+        image::ExtendedColorType::Rgb8
+    } else {
+        image::ExtendedColorType::L8
+    };
+    {
+        let mut w = std::io::BufWriter::new(out.file());
+        image::codecs::png::PngEncoder::new(&mut w)
+            .write_image(pixels, width, height, color)
+            .with_context(|| format!("{}: encoding PNG", path.display()))?;
+        w.flush()
+            .with_context(|| format!("{}: writing", path.display()))?;
+    }
+    out.commit()?;
+    Ok(())
+}

@@ -1,0 +1,218 @@
+//! Raw frames as the device sends them, their pixel layouts, and splitting them into eyes.
+//!
+//! A [`RawFrame`] holds the device's bytes untouched; everything else (eye images, features)
+//! is derived. Timestamps are integer nanoseconds: `device_ns` from the camera's clock (or the
+//! simulator's), `host_ns` when the host received the frame.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// How the bytes of one frame are arranged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelLayout {
+    /// Stereo, byte-interleaved: each 16-bit "YUY2" pixel is one left byte then one right byte
+    /// (V4L2 `Y8I`; the LM-010). A row is `2 * width` bytes.
+    Y8i,
+    /// Stereo, row-interleaved: each line is a full left row then a full right row (the
+    /// `2936:` Ultraleap devices). A line is `2 * width` bytes.
+    Rows,
+    /// Mono, 8-bit gray.
+    Gray8,
+    /// Mono, 24-bit RGB, R first.
+    Rgb24,
+}
+
+impl PixelLayout {
+    /// Number of eyes the layout carries.
+    pub fn eyes(self) -> usize {
+        match self {
+            Self::Y8i | Self::Rows => 2,
+            Self::Gray8 | Self::Rgb24 => 1,
+        }
+    }
+
+    /// Bytes in one frame of `width x height` pixels per eye.
+    pub fn frame_bytes(self, width: u32, height: u32) -> usize {
+        let px = width as usize * height as usize;
+        match self {
+            Self::Y8i | Self::Rows => 2 * px,
+            Self::Gray8 => px,
+            Self::Rgb24 => 3 * px,
+        }
+    }
+
+    /// The name used in recordings and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Y8i => "y8i",
+            Self::Rows => "rows",
+            Self::Gray8 => "gray8",
+            Self::Rgb24 => "rgb24",
+        }
+    }
+
+    /// Parses [`PixelLayout::name`].
+    pub fn from_name(s: &str) -> Option<Self> {
+        [Self::Y8i, Self::Rows, Self::Gray8, Self::Rgb24]
+            .into_iter()
+            .find(|l| l.name() == s)
+    }
+}
+
+impl fmt::Display for PixelLayout {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What produced a stream: the device identity and its frame format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeviceDescriptor {
+    /// `vvvv:pppp` in lowercase hex for a USB camera, or `sim` for the simulator.
+    pub vid_pid: String,
+    /// Pixel layout of the frame bytes.
+    pub layout: PixelLayout,
+    /// Width of one eye, pixels.
+    pub width: u32,
+    /// Height of one eye, pixels.
+    pub height: u32,
+    /// Nominal frame rate, frames per second.
+    pub fps: f64,
+}
+
+impl DeviceDescriptor {
+    /// Bytes in one frame.
+    pub fn frame_bytes(&self) -> usize {
+        self.layout.frame_bytes(self.width, self.height)
+    }
+}
+
+/// One frame exactly as received, with its sequence number and timestamps.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RawFrame {
+    /// Sequence number assigned by the source, counting from 0.
+    pub seq: u64,
+    /// Device timestamp, nanoseconds.
+    pub device_ns: u64,
+    /// Host receive timestamp, nanoseconds.
+    pub host_ns: u64,
+    /// The device's bytes.
+    pub bytes: Vec<u8>,
+}
+
+/// A frame's bytes do not fit its declared layout.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("frame has {got} bytes, but {layout} {width}x{height} needs {want}")]
+pub struct LayoutError {
+    /// Bytes present.
+    pub got: usize,
+    /// Bytes required.
+    pub want: usize,
+    /// Declared layout.
+    pub layout: PixelLayout,
+    /// Declared width.
+    pub width: u32,
+    /// Declared height.
+    pub height: u32,
+}
+
+/// Splits a stereo frame into its left and right 8-bit eyes (each `width * height` bytes),
+/// reusing the caller's buffers.
+///
+/// # Errors
+/// [`LayoutError`] if `bytes` is not exactly one stereo frame of the given size, or the layout
+/// is mono.
+pub fn split_stereo(
+    bytes: &[u8],
+    layout: PixelLayout,
+    width: u32,
+    height: u32,
+    left: &mut Vec<u8>,
+    right: &mut Vec<u8>,
+) -> Result<(), LayoutError> {
+    let want = layout.frame_bytes(width, height);
+    if layout.eyes() != 2 || bytes.len() != want {
+        return Err(LayoutError {
+            got: bytes.len(),
+            want,
+            layout,
+            width,
+            height,
+        });
+    }
+    let w = width as usize;
+    let px = w * height as usize;
+    left.resize(px, 0);
+    right.resize(px, 0);
+    match layout {
+        PixelLayout::Y8i => {
+            for ((pair, l), r) in bytes
+                .chunks_exact(2)
+                .zip(left.iter_mut())
+                .zip(right.iter_mut())
+            {
+                *l = pair[0];
+                *r = pair[1];
+            }
+        }
+        PixelLayout::Rows => {
+            for ((line, l), r) in bytes
+                .chunks_exact(2 * w)
+                .zip(left.chunks_exact_mut(w))
+                .zip(right.chunks_exact_mut(w))
+            {
+                l.copy_from_slice(&line[..w]);
+                r.copy_from_slice(&line[w..]);
+            }
+        }
+        PixelLayout::Gray8 | PixelLayout::Rgb24 => unreachable!("checked above"),
+    }
+    Ok(())
+}
+
+/// Interleaves two eyes into the byte-interleaved `Y8i` layout (left byte first).
+pub fn interleave_y8i(left: &[u8], right: &[u8], out: &mut Vec<u8>) {
+    out.clear();
+    out.reserve(2 * left.len());
+    for (&l, &r) in left.iter().zip(right) {
+        out.push(l);
+        out.push(r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn y8i_round_trip() {
+        let left: Vec<u8> = (0..12).collect();
+        let right: Vec<u8> = (100..112).collect();
+        let mut bytes = Vec::new();
+        interleave_y8i(&left, &right, &mut bytes);
+        assert_eq!(&bytes[..4], &[0, 100, 1, 101]);
+        let (mut l, mut r) = (Vec::new(), Vec::new());
+        split_stereo(&bytes, PixelLayout::Y8i, 4, 3, &mut l, &mut r).unwrap();
+        assert_eq!((l, r), (left, right));
+    }
+
+    #[test]
+    fn rows_layout_takes_whole_rows() {
+        // Two rows of width 3: L0 L0 L0 R0 R0 R0 L1 L1 L1 R1 R1 R1
+        let bytes = [1, 2, 3, 7, 8, 9, 4, 5, 6, 10, 11, 12];
+        let (mut l, mut r) = (Vec::new(), Vec::new());
+        split_stereo(&bytes, PixelLayout::Rows, 3, 2, &mut l, &mut r).unwrap();
+        assert_eq!(l, [1, 2, 3, 4, 5, 6]);
+        assert_eq!(r, [7, 8, 9, 10, 11, 12]);
+    }
+
+    #[test]
+    fn wrong_size_is_an_error_not_a_panic() {
+        let (mut l, mut r) = (Vec::new(), Vec::new());
+        let e = split_stereo(&[0; 10], PixelLayout::Y8i, 4, 3, &mut l, &mut r).unwrap_err();
+        assert_eq!((e.got, e.want), (10, 24));
+        assert!(split_stereo(&[0; 12], PixelLayout::Gray8, 4, 3, &mut l, &mut r).is_err());
+        assert_eq!(PixelLayout::from_name("rows"), Some(PixelLayout::Rows));
+    }
+}

@@ -1,0 +1,58 @@
+//! The `inflink` command: argument parsing and one call per subcommand.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Vision-based proprioception for inflatable robot links.
+///
+/// A stereo infrared camera at the base of the link sees twelve dark rings and two cap
+/// markers; inflink turns its frames into the link's bending curve, tip and contact.
+/// Units are metres, radians and nanoseconds throughout.
+#[derive(Debug, Parser)]
+#[command(
+    name = "inflink",
+    version,
+    propagate_version = true,
+    max_term_width = 100
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    Sim(cli::sim::SimArgs),
+    Info(cli::info::InfoArgs),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let args = Args::parse();
+    let result = match args.command {
+        Command::Sim(a) => cli::sim::run(a),
+        Command::Info(a) => cli::info::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // A closed pipe (`inflink info x | head`) is a normal end, not an error.
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("inflink: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,579 @@
+//! Reading recordings, tolerant of the damage a crash or a bad disk leaves behind.
+//!
+//! The reader walks the file's top-level records itself rather than through an indexed reader,
+//! because the two kinds of damage it must survive defeat the index: a file cut off by a crash
+//! has no summary, and its last chunk is incomplete (the complete messages at its start are
+//! still decoded and delivered); a chunk whose contents are corrupt is skipped whole, with a
+//! warning, and reading resumes at the next record. Memory is bounded by one chunk.
+
+use super::truth::Truth;
+use super::{PartialHeader, RAW_TOPIC, RecordingError, RecordingHeader, STATE_TOPIC, TRUTH_TOPIC};
+use crate::frame::RawFrame;
+use mcap::records::{ChunkHeader, Record, op};
+use std::collections::{HashMap, VecDeque};
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+
+/// One message read from a recording.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Item {
+    /// A raw frame.
+    Frame(RawFrame),
+    /// Ground truth for the frame with the same sequence number.
+    Truth(Box<Truth>),
+    /// A LinkState JSON line.
+    State(String),
+}
+
+/// A file that ends inside a record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Truncation {
+    /// File offset of the incomplete record.
+    pub record_offset: u64,
+    /// Whether that record was a chunk (whose leading messages were recovered).
+    pub in_chunk: bool,
+    /// Messages recovered from the incomplete chunk.
+    pub recovered_messages: u64,
+    /// Bytes of the incomplete record present in the file.
+    pub record_bytes: u64,
+}
+
+/// A chunk skipped because its contents are damaged.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CorruptChunk {
+    /// File offset of the chunk record.
+    pub offset: u64,
+    /// Earliest and latest message log time the chunk header claims, nanoseconds.
+    pub time_range_ns: (u64, u64),
+    /// The decoder's complaint.
+    pub error: String,
+}
+
+/// What reading found besides the messages.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReadReport {
+    /// Set when the file ends inside a record.
+    pub truncation: Option<Truncation>,
+    /// Chunks that were skipped.
+    pub corrupt_chunks: Vec<CorruptChunk>,
+    /// Other problems worth telling the user (malformed truth messages, unknown records).
+    pub warnings: Vec<String>,
+    /// Whether the file ended with a proper data-end record (a cleanly closed recording).
+    pub complete: bool,
+    /// Topics of every channel seen.
+    pub topics: Vec<String>,
+}
+
+impl ReadReport {
+    /// One line per problem, for printing.
+    pub fn problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for c in &self.corrupt_chunks {
+            out.push(format!(
+                "skipped a corrupt chunk at byte {} (messages logged {:.3} s to {:.3} s lost): {}",
+                c.offset,
+                c.time_range_ns.0 as f64 * 1e-9,
+                c.time_range_ns.1 as f64 * 1e-9,
+                c.error
+            ));
+        }
+        if let Some(t) = &self.truncation {
+            out.push(if t.in_chunk {
+                format!(
+                    "file is cut off inside the chunk at byte {} ({} bytes of it present): recovered {} messages from it, the rest of the chunk is lost",
+                    t.record_offset, t.record_bytes, t.recovered_messages
+                )
+            } else {
+                format!(
+                    "file is cut off inside a record at byte {}: dropped its {} bytes",
+                    t.record_offset, t.record_bytes
+                )
+            });
+        }
+        out.extend(self.warnings.iter().cloned());
+        out
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Raw,
+    Truth,
+    State,
+    Other,
+}
+
+/// Streams the messages of a recording in file order.
+pub struct RecordingReader<R: Read = BufReader<File>> {
+    src: R,
+    path: PathBuf,
+    offset: u64,
+    len: Option<u64>,
+    channels: HashMap<u16, Kind>,
+    pending: VecDeque<Item>,
+    header: PartialHeader,
+    report: ReadReport,
+    done: bool,
+    raw_channel_seen: bool,
+}
+
+/// Longest top-level record read into memory; anything claiming more is treated as damage.
+const MAX_RECORD: u64 = 1 << 32;
+/// Largest decompressed chunk accepted (inflink writes at most 64 frames, about 20 MB).
+const MAX_CHUNK: u64 = 1 << 30;
+
+impl RecordingReader<BufReader<File>> {
+    /// Opens a recording file and reads its metadata.
+    ///
+    /// # Errors
+    /// A one-line error naming the file if it cannot be read, is not MCAP, has no
+    /// `/inflink/raw` channel, or lacks its device metadata.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordingError> {
+        let path = path.as_ref().to_path_buf();
+        let io = |source| RecordingError::Io {
+            path: path.clone(),
+            source,
+        };
+        let file = File::open(&path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        Self::from_reader(BufReader::with_capacity(1 << 16, file), path, Some(len))
+    }
+}
+
+impl<R: Read> RecordingReader<R> {
+    /// Reads a recording from any byte stream. `path` only names it in messages; `len`, when
+    /// known, lets the reader tell a truncated record from a corrupt length.
+    ///
+    /// # Errors
+    /// As [`RecordingReader::open`].
+    pub fn from_reader(
+        mut src: R,
+        path: PathBuf,
+        len: Option<u64>,
+    ) -> Result<Self, RecordingError> {
+        let mut magic = [0u8; 8];
+        let got = read_full(&mut src, &mut magic).map_err(|source| RecordingError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        if got < 8 || magic != *mcap::MAGIC {
+            let start: String = magic[..got]
+                .iter()
+                .flat_map(|b| std::ascii::escape_default(*b))
+                .map(char::from)
+                .collect();
+            return Err(RecordingError::NotMcap {
+                path,
+                start: format!("\"{start}\""),
+            });
+        }
+        let mut reader = Self {
+            src,
+            path,
+            offset: 8,
+            len,
+            channels: HashMap::new(),
+            pending: VecDeque::new(),
+            header: PartialHeader::default(),
+            report: ReadReport::default(),
+            done: false,
+            raw_channel_seen: false,
+        };
+        // Read until the first frame is buffered (or the data ends), so that the header is known.
+        while !reader.done && !reader.pending.iter().any(|i| matches!(i, Item::Frame(_))) {
+            reader.step()?;
+        }
+        if !reader.raw_channel_seen {
+            let channels = if reader.report.topics.is_empty() {
+                "none".to_string()
+            } else {
+                reader.report.topics.join(", ")
+            };
+            return Err(RecordingError::NoRawChannel {
+                path: reader.path,
+                channels,
+            });
+        }
+        if reader.header.device.is_none() {
+            return Err(RecordingError::BadMetadata {
+                path: reader.path,
+                problem: "no inflink.device metadata record before the first frame".into(),
+            });
+        }
+        Ok(reader)
+    }
+
+    /// The recording's header.
+    pub fn header(&self) -> RecordingHeader {
+        RecordingHeader {
+            device: self.header.device.clone().expect("checked at open"),
+            calibration: self.header.calibration.clone(),
+            geometry: self.header.geometry.clone(),
+            provenance: self.header.provenance.clone(),
+        }
+    }
+
+    /// Problems met so far; complete once [`RecordingReader::next_item`] has returned `None`.
+    pub fn report(&self) -> &ReadReport {
+        &self.report
+    }
+
+    /// The next message, or `None` at the end of the data.
+    ///
+    /// # Errors
+    /// Only I/O errors of the underlying reader; damage inside the file is reported in
+    /// [`RecordingReader::report`] instead.
+    pub fn next_item(&mut self) -> Result<Option<Item>, RecordingError> {
+        loop {
+            if let Some(item) = self.pending.pop_front() {
+                return Ok(Some(item));
+            }
+            if self.done {
+                return Ok(None);
+            }
+            self.step()?;
+        }
+    }
+
+    /// Reads one top-level record and queues the messages it holds.
+    fn step(&mut self) -> Result<(), RecordingError> {
+        let start = self.offset;
+        let mut head = [0u8; 9];
+        let got = self.read(&mut head)?;
+        if got == 0 {
+            self.done = true;
+            return Ok(());
+        }
+        if got < 9 {
+            return self.truncated(start, false, 0, got as u64);
+        }
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
+        if opcode == 0 || (0x10..0x80).contains(&opcode) {
+            self.report.warnings.push(format!(
+                "stopped at byte {start}: 0x{opcode:02x} is not an MCAP record (the file is damaged here)"
+            ));
+            self.done = true;
+            return Ok(());
+        }
+        let remaining = self.len.map(|l| l.saturating_sub(self.offset));
+        if len > MAX_RECORD && remaining.is_none_or(|r| len <= r) {
+            self.report.warnings.push(format!(
+                "stopped at byte {start}: record claims {len} bytes (the file is damaged here)"
+            ));
+            self.done = true;
+            return Ok(());
+        }
+        let want = remaining.map_or(len, |r| len.min(r)) as usize;
+        let mut body = vec![0u8; want];
+        let got = self.read(&mut body)?;
+        body.truncate(got);
+        let complete = got as u64 == len;
+        match opcode {
+            op::CHUNK => self.chunk(start, &body, complete)?,
+            _ if !complete => self.truncated(start, false, 0, 9 + got as u64)?,
+            op::DATA_END | op::FOOTER => {
+                self.report.complete = true;
+                self.done = true;
+            }
+            _ => match mcap::parse_record(opcode, &body) {
+                Ok(record) => self.record(record),
+                Err(e) => self
+                    .report
+                    .warnings
+                    .push(format!("skipped a malformed record at byte {start}: {e}")),
+            },
+        }
+        Ok(())
+    }
+
+    fn chunk(&mut self, start: u64, body: &[u8], complete: bool) -> Result<(), RecordingError> {
+        let Some((header, data)) = parse_chunk_header(body) else {
+            if complete {
+                self.report.warnings.push(format!(
+                    "skipped a chunk at byte {start} with a malformed header"
+                ));
+                return Ok(());
+            }
+            return self.truncated(start, true, 0, 9 + body.len() as u64);
+        };
+        let time_range_ns = (header.message_start_time, header.message_end_time);
+        let corrupt = |error: String| CorruptChunk {
+            offset: start,
+            time_range_ns,
+            error,
+        };
+        // Sizes come from the file: bound them before anything is allocated from them.
+        if header.uncompressed_size > MAX_CHUNK
+            || (complete && header.compressed_size > data.len() as u64)
+        {
+            if complete {
+                self.report.corrupt_chunks.push(corrupt(format!(
+                    "implausible sizes in its header ({} bytes compressed, {} uncompressed)",
+                    header.compressed_size, header.uncompressed_size
+                )));
+                return Ok(());
+            }
+            return self.truncated(start, true, 0, 9 + body.len() as u64);
+        }
+        let data = &data[..data.len().min(header.compressed_size as usize)];
+        // A truncated chunk decodes as far as its data goes, so the messages written completely
+        // before the cut are still delivered.
+        let (content, decode_error) =
+            decompress(&header.compression, data, header.uncompressed_size as usize);
+        let (records, framing_error) = inner_records(&content);
+        if !complete {
+            let mut messages = 0;
+            for (opcode, body) in records {
+                messages += u64::from(opcode == op::MESSAGE);
+                self.inner(start, opcode, body);
+            }
+            return self.truncated(start, true, messages, 9 + body.len() as u64);
+        }
+        let problem = decode_error.or(framing_error).or_else(|| {
+            if content.len() as u64 != header.uncompressed_size {
+                Some(format!(
+                    "decodes to {} bytes, its header says {}",
+                    content.len(),
+                    header.uncompressed_size
+                ))
+            } else if header.uncompressed_crc != 0
+                && crc32fast::hash(&content) != header.uncompressed_crc
+            {
+                Some("CRC mismatch".to_string())
+            } else {
+                None
+            }
+        });
+        match problem {
+            Some(error) => self.report.corrupt_chunks.push(corrupt(error)),
+            None => {
+                for (opcode, body) in records {
+                    self.inner(start, opcode, body);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Parses one record found inside a chunk.
+    fn inner(&mut self, chunk: u64, opcode: u8, body: &[u8]) {
+        match mcap::parse_record(opcode, body) {
+            Ok(record) => self.record(record),
+            Err(e) => self.report.warnings.push(format!(
+                "skipped a malformed record in the chunk at byte {chunk}: {e}"
+            )),
+        }
+    }
+
+    fn truncated(
+        &mut self,
+        record_offset: u64,
+        in_chunk: bool,
+        recovered: u64,
+        record_bytes: u64,
+    ) -> Result<(), RecordingError> {
+        self.report.truncation = Some(Truncation {
+            record_offset,
+            in_chunk,
+            recovered_messages: recovered,
+            record_bytes,
+        });
+        self.done = true;
+        Ok(())
+    }
+
+    fn record(&mut self, record: Record<'_>) {
+        match record {
+            Record::Channel(c) => {
+                let kind = match c.topic.as_str() {
+                    RAW_TOPIC => Kind::Raw,
+                    TRUTH_TOPIC => Kind::Truth,
+                    STATE_TOPIC => Kind::State,
+                    _ => Kind::Other,
+                };
+                if kind == Kind::Raw {
+                    self.raw_channel_seen = true;
+                }
+                if !self.report.topics.contains(&c.topic) {
+                    self.report.topics.push(c.topic.clone());
+                }
+                self.channels.insert(c.id, kind);
+            }
+            Record::Metadata(m) => {
+                if let Err(problem) = self.header.absorb(&m) {
+                    self.report.warnings.push(problem);
+                }
+            }
+            Record::Message { header, data } => self.message(header, &data),
+            _ => {}
+        }
+    }
+
+    fn message(&mut self, h: mcap::records::MessageHeader, data: &[u8]) {
+        let Some(&kind) = self.channels.get(&h.channel_id) else {
+            self.report.warnings.push(format!(
+                "message on unknown channel {} skipped",
+                h.channel_id
+            ));
+            return;
+        };
+        match kind {
+            Kind::Raw => {
+                let want = self.header.device.as_ref().map(|d| d.frame_bytes());
+                if want.is_some_and(|w| w != data.len()) {
+                    self.report.warnings.push(format!(
+                        "frame {} has {} bytes, the device metadata says {}: skipped",
+                        h.sequence,
+                        data.len(),
+                        want.unwrap_or(0)
+                    ));
+                    return;
+                }
+                self.pending.push_back(Item::Frame(RawFrame {
+                    seq: u64::from(h.sequence),
+                    device_ns: h.publish_time,
+                    host_ns: h.log_time,
+                    bytes: data.to_vec(),
+                }));
+            }
+            Kind::Truth => match serde_json::from_slice::<Truth>(data) {
+                Ok(t) => self.pending.push_back(Item::Truth(Box::new(t))),
+                Err(e) => self
+                    .report
+                    .warnings
+                    .push(format!("truth for frame {} is malformed: {e}", h.sequence)),
+            },
+            Kind::State => match std::str::from_utf8(data) {
+                Ok(s) => self.pending.push_back(Item::State(s.to_string())),
+                Err(_) => self
+                    .report
+                    .warnings
+                    .push(format!("state {} is not UTF-8", h.sequence)),
+            },
+            Kind::Other => {}
+        }
+    }
+
+    fn read(&mut self, buf: &mut [u8]) -> Result<usize, RecordingError> {
+        let n = read_full(&mut self.src, buf).map_err(|source| RecordingError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
+        self.offset += n as u64;
+        Ok(n)
+    }
+}
+
+/// Reads until `buf` is full or the stream ends; returns the bytes read.
+fn read_full(src: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match src.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// Decompresses a chunk's records, stopping at `limit` bytes or where the data ends or breaks;
+/// returns what was decoded and, if it stopped early, why.
+fn decompress(compression: &str, data: &[u8], limit: usize) -> (Vec<u8>, Option<String>) {
+    let mut out = Vec::new();
+    let result = match compression {
+        "" => {
+            out.extend_from_slice(&data[..data.len().min(limit)]);
+            Ok(())
+        }
+        "zstd" => zstd::stream::read::Decoder::new(data).and_then(|d| {
+            std::io::Read::take(d, limit as u64)
+                .read_to_end(&mut out)
+                .map(|_| ())
+        }),
+        "lz4" => std::io::Read::take(lz4_flex::frame::FrameDecoder::new(data), limit as u64)
+            .read_to_end(&mut out)
+            .map(|_| ()),
+        other => {
+            return (
+                out,
+                Some(format!(
+                    "unsupported compression {other:?} (known: zstd, lz4, none)"
+                )),
+            );
+        }
+    };
+    (
+        out,
+        result
+            .err()
+            .map(|e| format!("{compression} data is damaged: {e}")),
+    )
+}
+
+/// Splits decompressed chunk content into `(opcode, body)` records; stops at a record that
+/// runs past the end and says so.
+fn inner_records(mut content: &[u8]) -> (Vec<(u8, &[u8])>, Option<String>) {
+    let mut out = Vec::new();
+    while !content.is_empty() {
+        if content.len() < 9 {
+            return (
+                out,
+                Some(format!(
+                    "{} stray bytes after the last record",
+                    content.len()
+                )),
+            );
+        }
+        let opcode = content[0];
+        let len = u64::from_le_bytes(content[1..9].try_into().expect("8 bytes"));
+        if len > (content.len() - 9) as u64 {
+            return (
+                out,
+                Some(format!(
+                    "a record claims {len} bytes, {} remain",
+                    content.len() - 9
+                )),
+            );
+        }
+        let (body, rest) = content[9..].split_at(len as usize);
+        out.push((opcode, body));
+        content = rest;
+    }
+    (out, None)
+}
+
+/// Parses a chunk record's header (MCAP spec: start and end time, uncompressed size and CRC,
+/// compression string, compressed size), returning it and the bytes after it. Done by hand
+/// because a truncated chunk's body is too short for the crate's record parser.
+fn parse_chunk_header(body: &[u8]) -> Option<(ChunkHeader, &[u8])> {
+    let u64_at = |o: usize| {
+        body.get(o..o + 8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8")))
+    };
+    let u32_at = |o: usize| {
+        body.get(o..o + 4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4")))
+    };
+    let message_start_time = u64_at(0)?;
+    let message_end_time = u64_at(8)?;
+    let uncompressed_size = u64_at(16)?;
+    let uncompressed_crc = u32_at(24)?;
+    let clen = u32_at(28)? as usize;
+    let compression = std::str::from_utf8(body.get(32..32 + clen)?)
+        .ok()?
+        .to_string();
+    let compressed_size = u64_at(32 + clen)?;
+    let header = ChunkHeader {
+        message_start_time,
+        message_end_time,
+        uncompressed_size,
+        uncompressed_crc,
+        compression,
+        compressed_size,
+    };
+    Some((header, &body[40 + clen..]))
+}

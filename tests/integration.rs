@@ -1,0 +1,12 @@
+//! Integration tests: one binary (links once), a module per area.
+
+mod util;
+
+/// The simulator's images against independent geometry.
+mod sim_geometry;
+
+/// Recordings: round trips, crash-loss bound, damage.
+mod recording_io;
+
+/// The command line as a user meets it.
+mod cli;

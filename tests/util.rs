@@ -1,0 +1,159 @@
+//! Helpers shared by the integration tests: an independent camera formula, image sampling
+//! and edge measurement. Nothing here calls the renderer's own projection code.
+
+use inflink::camera::{EyeCalibration, Projection};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A fresh directory for one test.
+pub fn tempdir() -> tempfile::TempDir {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    tempfile::Builder::new()
+        .prefix(&format!(
+            "inflink-test-{}-",
+            N.fetch_add(1, Ordering::Relaxed)
+        ))
+        .tempdir()
+        .unwrap()
+}
+
+/// The built `inflink` binary.
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_inflink"))
+}
+
+/// Runs `inflink ARGS`, returning (status success, stdout, stderr).
+pub fn run(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(bin())
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+/// Projects a link-frame point with the textbook formulas (written out here, independently of
+/// `inflink::camera`): camera axes x right, y down, z forward; equidistant `r = f theta` or
+/// pinhole `r = f tan theta`; `fy` carries the vertical binning.
+pub fn project(eye: &EyeCalibration, p: [f64; 3]) -> Option<(f64, f64)> {
+    let x = p[0] - eye.position[0];
+    let y = -(p[1] - eye.position[1]);
+    let z = p[2] - eye.position[2];
+    let rho = (x * x + y * y).sqrt();
+    let theta = rho.atan2(z);
+    let r_over_rho = match eye.projection {
+        Projection::Equidistant => theta / rho,
+        Projection::Pinhole => {
+            if z <= 0.0 {
+                return None;
+            }
+            1.0 / z
+        }
+    };
+    Some((
+        eye.cx + eye.fx * x * r_over_rho,
+        eye.cy + eye.fy * y * r_over_rho,
+    ))
+}
+
+/// A single-channel image as f64 for sampling.
+pub struct Plane {
+    pub w: usize,
+    pub h: usize,
+    pub px: Vec<f64>,
+}
+
+impl Plane {
+    /// Takes channel `c` of `n` interleaved channels.
+    pub fn from_interleaved(bytes: &[u8], w: usize, h: usize, n: usize, c: usize) -> Self {
+        Self {
+            w,
+            h,
+            px: bytes
+                .iter()
+                .skip(c)
+                .step_by(n)
+                .take(w * h)
+                .map(|&b| b as f64)
+                .collect(),
+        }
+    }
+
+    /// Bilinear sample at pixel coordinates (centre of pixel (i, j) at (i, j)).
+    pub fn sample(&self, u: f64, v: f64) -> Option<f64> {
+        if u < 0.0 || v < 0.0 || u > (self.w - 1) as f64 || v > (self.h - 1) as f64 {
+            return None;
+        }
+        let (i, j) = (
+            (u.floor() as usize).min(self.w - 2),
+            (v.floor() as usize).min(self.h - 2),
+        );
+        let (fu, fv) = (u - i as f64, v - j as f64);
+        let at = |a: usize, b: usize| self.px[b * self.w + a];
+        Some(
+            at(i, j) * (1.0 - fu) * (1.0 - fv)
+                + at(i + 1, j) * fu * (1.0 - fv)
+                + at(i, j + 1) * (1.0 - fu) * fv
+                + at(i + 1, j + 1) * fu * fv,
+        )
+    }
+}
+
+/// Measures where the image crosses `level` along the line through `p` in direction `dir`
+/// (unit, image pixels), within `reach` pixels of `p`; returns the signed offset of the
+/// crossing nearest to `p`.
+pub fn crossing(
+    img: &Plane,
+    p: (f64, f64),
+    dir: (f64, f64),
+    reach: f64,
+    level: f64,
+) -> Option<f64> {
+    let step = 0.02;
+    let n = (reach / step) as i64;
+    let mut best: Option<f64> = None;
+    let mut prev: Option<(f64, f64)> = None;
+    for k in -n..=n {
+        let t = k as f64 * step;
+        let Some(v) = img.sample(p.0 + t * dir.0, p.1 + t * dir.1) else {
+            prev = None;
+            continue;
+        };
+        if let Some((pt, pv)) = prev {
+            if (pv - level) * (v - level) <= 0.0 && pv != v {
+                let c = pt + (level - pv) / (v - pv) * (t - pt);
+                if best.is_none_or(|b: f64| c.abs() < b.abs()) {
+                    best = Some(c);
+                }
+            }
+        }
+        prev = Some((t, v));
+    }
+    best
+}
+
+/// Darkness-weighted centroid of `img` (light level `light`, dark level `dark`) over the box
+/// `u0..=u1, v0..=v1`.
+pub fn dark_centroid(
+    img: &Plane,
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+    light: f64,
+    dark: f64,
+) -> (f64, f64) {
+    let (mut m, mut mu, mut mv) = (0.0, 0.0, 0.0);
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            let d = ((light - img.px[v * img.w + u]) / (light - dark)).clamp(0.0, 1.0);
+            m += d;
+            mu += d * u as f64;
+            mv += d * v as f64;
+        }
+    }
+    (mu / m, mv / m)
+}
