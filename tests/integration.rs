@@ -10,3 +10,9 @@ mod recording_io;
 
 /// The command line as a user meets it.
 mod cli;
+
+/// The bundled recordings.
+mod bundled;
+
+/// The reader against the Python `mcap` implementation and a Python-written file.
+mod peer_mcap;

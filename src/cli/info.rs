@@ -94,7 +94,9 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         )
         .with_context(|| format!("writing frame {k}"))?;
         if !a.json {
-            eprintln!("wrote frame {k} (seq {}) to {}", frame.seq, png.display());
+            // Asked for a picture: say where it went and skip the description.
+            println!("wrote frame {k} (seq {}) to {}", frame.seq, png.display());
+            return Ok(());
         }
     }
     if a.json {

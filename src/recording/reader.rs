@@ -347,7 +347,10 @@ impl<R: Read> RecordingReader<R> {
             }
         });
         match problem {
-            Some(error) => self.report.corrupt_chunks.push(corrupt(error)),
+            Some(error) => {
+                tracing::warn!(path = %self.path.display(), offset = start, "skipping a corrupt chunk: {error}");
+                self.report.corrupt_chunks.push(corrupt(error));
+            }
             None => {
                 for (opcode, body) in records {
                     self.inner(start, opcode, body);
