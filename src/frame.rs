@@ -181,6 +181,53 @@ pub fn interleave_y8i(left: &[u8], right: &[u8], out: &mut Vec<u8>) {
     }
 }
 
+/// The LM-010's embedded line: frame label, exposure and gain hidden in the left-eye bytes of
+/// the last six pixels of every byte-interleaved frame (LeapUVC manual; `leapuvc.py`
+/// `getEmbeddedLine`; shared/reference/usb-camera.md 2.2). Only the bits the manual decodes are
+/// written; the others keep the image's values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EmbeddedLine {
+    /// Frame label, 7 bits (the dark-frame counter).
+    pub label: u8,
+    /// Exposure in microseconds, modulo 512 (the field "loops in 512 increments").
+    pub exposure_us: u16,
+    /// Analog gain, 5 bits.
+    pub gain: u8,
+}
+
+impl EmbeddedLine {
+    /// Bytes at the end of a frame that carry the line.
+    pub const LEN: usize = 12;
+
+    /// Reads the line from a `Y8i` frame; `None` if the frame is shorter than the line.
+    pub fn read(frame: &[u8]) -> Option<Self> {
+        let b = frame.get(frame.len().checked_sub(Self::LEN)?..)?;
+        let label1 = (b[6] >> 4) & 1;
+        let label2 = ((b[2] & 0xF) << 4) + (b[4] & 0xF);
+        Some(Self {
+            label: label1.max(label2) & 0x7F,
+            exposure_us: (u16::from(b[6] & 0xF) << 5) + u16::from(b[8] & 0x1F),
+            gain: b[10] & 0x1F,
+        })
+    }
+
+    /// Writes the line into the end of a `Y8i` frame (no-op on a frame shorter than the line).
+    pub fn write(&self, frame: &mut [u8]) {
+        let Some(start) = frame.len().checked_sub(Self::LEN) else {
+            return;
+        };
+        let b = &mut frame[start..];
+        let label = self.label & 0x7F;
+        let exposure = self.exposure_us % 512;
+        b[2] = (b[2] & 0xF0) | (label >> 4);
+        b[4] = (b[4] & 0xF0) | (label & 0xF);
+        // Bit 4 of byte 6 is the one-bit label, kept 0 so that the 7-bit label decides.
+        b[6] = (b[6] & 0xE0) | (exposure >> 5) as u8;
+        b[8] = (b[8] & 0xE0) | (exposure & 0x1F) as u8;
+        b[10] = (b[10] & 0xE0) | (self.gain & 0x1F);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -205,6 +252,30 @@ mod tests {
         split_stereo(&bytes, PixelLayout::Rows, 3, 2, &mut l, &mut r).unwrap();
         assert_eq!(l, [1, 2, 3, 4, 5, 6]);
         assert_eq!(r, [7, 8, 9, 10, 11, 12]);
+    }
+
+    #[test]
+    fn embedded_line_round_trips_and_touches_only_left_bytes() {
+        let mut frame = vec![0xAAu8; 64];
+        let line = EmbeddedLine {
+            label: 0x5B,
+            exposure_us: 1000,
+            gain: 23,
+        };
+        line.write(&mut frame);
+        assert_eq!(
+            EmbeddedLine::read(&frame),
+            Some(EmbeddedLine {
+                exposure_us: 1000 % 512,
+                ..line
+            })
+        );
+        assert!(frame[..52].iter().all(|&b| b == 0xAA));
+        assert!(
+            frame[52..].iter().skip(1).step_by(2).all(|&b| b == 0xAA),
+            "right-eye bytes untouched"
+        );
+        assert_eq!(EmbeddedLine::read(&[0; 5]), None);
     }
 
     #[test]

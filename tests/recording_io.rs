@@ -327,3 +327,46 @@ fn frames_of_the_wrong_size_are_refused_on_write_and_skipped_on_read() {
             .contains("10 bytes")
     );
 }
+
+/// A `Write + Seek` sink whose bytes stay readable after the writer is abandoned, like a file
+/// after its process dies.
+#[derive(Clone, Default)]
+struct Shared(std::rc::Rc<std::cell::RefCell<Cursor<Vec<u8>>>>);
+
+impl std::io::Write for Shared {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.borrow_mut().write(b)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for Shared {
+    fn seek(&mut self, p: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.0.borrow_mut().seek(p)
+    }
+}
+
+#[test]
+fn a_writer_that_dies_mid_chunk_loses_only_that_chunk_tail() {
+    let h = header(64, 32, 115.0);
+    let fs = frames(100, 64 * 32 * 2, 115.0, 9);
+    let sink = Shared::default();
+    let mut w = RecordingWriter::new(sink.clone(), &h, WriterOptions::default()).unwrap();
+    for f in &fs {
+        w.write_frame(f).unwrap();
+        w.write_truth(&truth_for(f)).unwrap();
+    }
+    // The process dies: no finish, no destructor.
+    std::mem::forget(w);
+    let bytes = sink.0.borrow().get_ref().clone();
+    let (_, items, report) = read(&bytes).unwrap();
+    let got = raw_frames(&items);
+    // The first chunk (58 frames, closed by the 0.5 s bound) is whole, and the open chunk's
+    // data that reached the file is recovered too.
+    assert_eq!(got[..], fs[..got.len()]);
+    let t = report.truncation.expect("reported as cut off");
+    assert!(t.in_chunk && t.recovered_messages > 0, "{t:?}");
+    assert!(got.len() > 58, "{} frames", got.len());
+}

@@ -193,6 +193,10 @@ fn left_and_right_eyes_mirror_each_other_at_rest() {
     let mut worst: f64 = 0.0;
     for y in 0..h {
         for x in 0..w {
+            // The last six left-eye pixels carry the embedded line, not image.
+            if y == h - 1 && x >= w - 6 {
+                continue;
+            }
             let d = (l.px[y * w + x] - r.px[y * w + (w - 1 - x)]).abs();
             total += d;
             worst = worst.max(d);
@@ -421,4 +425,22 @@ fn visibility_reports_the_partial_first_ring_and_hidden_far_rings() {
             .iter()
             .any(|e| e.rings.iter().any(|v| *v != Visibility::Visible))
     );
+}
+
+#[test]
+fn stereo_frames_carry_the_lm010_embedded_line() {
+    let sim = clean(CameraKind::Stereo);
+    let mut scratch = Scratch::default();
+    for k in [0u64, 5, 130] {
+        let (frame, _) = sim.render(k, &Pose::REST, &mut scratch);
+        // The LeapUVC manual's decoding, written out: left-eye bytes of the last 6 pixels.
+        let b = &frame.bytes[frame.bytes.len() - 12..];
+        let label1 = (b[6] >> 4) & 1;
+        let label2 = ((b[2] & 0xF) << 4) + (b[4] & 0xF);
+        let label = label1.max(label2) & 0x7F;
+        let exposure = ((b[6] as u32 & 0xF) << 5) + (b[8] as u32 & 0x1F);
+        assert_eq!(label as u64, k & 0x7F);
+        assert_eq!(exposure, 400);
+        assert_eq!(b[10] & 0x1F, 16);
+    }
 }

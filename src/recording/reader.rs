@@ -257,15 +257,19 @@ impl<R: Read> RecordingReader<R> {
             self.done = true;
             return Ok(());
         }
+        // A record longer than what is left is a cut-off file (a chunk being written when the
+        // writer died claims u64::MAX); one longer than MAX_RECORD in a file that does hold
+        // that much is damage.
         let remaining = self.len.map(|l| l.saturating_sub(self.offset));
-        if len > MAX_RECORD && remaining.is_none_or(|r| len <= r) {
+        let cap = remaining.unwrap_or(MAX_RECORD).min(MAX_RECORD);
+        if len > cap && remaining.is_none_or(|r| len <= r) {
             self.report.warnings.push(format!(
                 "stopped at byte {start}: record claims {len} bytes (the file is damaged here)"
             ));
             self.done = true;
             return Ok(());
         }
-        let want = remaining.map_or(len, |r| len.min(r)) as usize;
+        let want = len.min(cap) as usize;
         let mut body = vec![0u8; want];
         let got = self.read(&mut body)?;
         body.truncate(got);
@@ -277,13 +281,7 @@ impl<R: Read> RecordingReader<R> {
                 self.report.complete = true;
                 self.done = true;
             }
-            _ => match mcap::parse_record(opcode, &body) {
-                Ok(record) => self.record(record),
-                Err(e) => self
-                    .report
-                    .warnings
-                    .push(format!("skipped a malformed record at byte {start}: {e}")),
-            },
+            _ => self.parsed(opcode, &body, &format!("at byte {start}")),
         }
         Ok(())
     }
@@ -304,26 +302,16 @@ impl<R: Read> RecordingReader<R> {
             time_range_ns,
             error,
         };
-        // Sizes come from the file: bound them before anything is allocated from them.
-        if header.uncompressed_size > MAX_CHUNK
-            || (complete && header.compressed_size > data.len() as u64)
-        {
-            if complete {
-                self.report.corrupt_chunks.push(corrupt(format!(
-                    "implausible sizes in its header ({} bytes compressed, {} uncompressed)",
-                    header.compressed_size, header.uncompressed_size
-                )));
-                return Ok(());
-            }
-            return self.truncated(start, true, 0, 9 + body.len() as u64);
-        }
-        let data = &data[..data.len().min(header.compressed_size as usize)];
-        // A truncated chunk decodes as far as its data goes, so the messages written completely
-        // before the cut are still delivered.
-        let (content, decode_error) =
-            decompress(&header.compression, data, header.uncompressed_size as usize);
-        let (records, framing_error) = inner_records(&content);
+        // A chunk cut off while being written still has the writer's placeholder sizes (all
+        // ones); it is decoded as far as its data goes. Sizes come from the file: bound them
+        // before anything is allocated from them.
         if !complete {
+            let limit = header.uncompressed_size.min(MAX_CHUNK) as usize;
+            let data = &data[..data
+                .len()
+                .min(header.compressed_size.min(usize::MAX as u64) as usize)];
+            let (content, _) = decompress(&header.compression, data, limit);
+            let (records, _) = inner_records(&content);
             let mut messages = 0;
             for (opcode, body) in records {
                 messages += u64::from(opcode == op::MESSAGE);
@@ -331,6 +319,17 @@ impl<R: Read> RecordingReader<R> {
             }
             return self.truncated(start, true, messages, 9 + body.len() as u64);
         }
+        if header.uncompressed_size > MAX_CHUNK || header.compressed_size > data.len() as u64 {
+            self.report.corrupt_chunks.push(corrupt(format!(
+                "implausible sizes in its header ({} bytes compressed, {} uncompressed)",
+                header.compressed_size, header.uncompressed_size
+            )));
+            return Ok(());
+        }
+        let data = &data[..header.compressed_size as usize];
+        let (content, decode_error) =
+            decompress(&header.compression, data, header.uncompressed_size as usize);
+        let (records, framing_error) = inner_records(&content);
         let problem = decode_error.or(framing_error).or_else(|| {
             if content.len() as u64 != header.uncompressed_size {
                 Some(format!(
@@ -362,11 +361,26 @@ impl<R: Read> RecordingReader<R> {
 
     /// Parses one record found inside a chunk.
     fn inner(&mut self, chunk: u64, opcode: u8, body: &[u8]) {
-        match mcap::parse_record(opcode, body) {
-            Ok(record) => self.record(record),
-            Err(e) => self.report.warnings.push(format!(
-                "skipped a malformed record in the chunk at byte {chunk}: {e}"
-            )),
+        self.parsed(opcode, body, &format!("in the chunk at byte {chunk}"));
+    }
+
+    /// Parses the records the reader uses (channels, metadata, messages) and ignores the rest.
+    fn parsed(&mut self, opcode: u8, body: &[u8], place: &str) {
+        let record = match opcode {
+            op::CHANNEL => wire::channel(body).map(Record::Channel),
+            op::METADATA => wire::metadata(body).map(Record::Metadata),
+            op::MESSAGE => wire::message(body).map(|(header, data)| Record::Message {
+                header,
+                data: std::borrow::Cow::Borrowed(data),
+            }),
+            _ => return,
+        };
+        match record {
+            Some(r) => self.record(r),
+            None => self
+                .report
+                .warnings
+                .push(format!("skipped a malformed record {place}")),
         }
     }
 
@@ -579,4 +593,100 @@ fn parse_chunk_header(body: &[u8]) -> Option<(ChunkHeader, &[u8])> {
         compressed_size,
     };
     Some((header, &body[40 + clen..]))
+}
+
+/// Bounds-checked parsers for the three record kinds the reader uses (MCAP spec, little
+/// endian). The crate's parser allocates every string at the length the file claims, up to
+/// 4 GiB, before checking it against the record; these check first.
+mod wire {
+    use mcap::records::{Channel, MessageHeader, Metadata};
+    use std::collections::BTreeMap;
+
+    struct Bytes<'a>(&'a [u8]);
+
+    impl<'a> Bytes<'a> {
+        fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+            if n > self.0.len() {
+                return None;
+            }
+            let (a, b) = self.0.split_at(n);
+            self.0 = b;
+            Some(a)
+        }
+        fn u16(&mut self) -> Option<u16> {
+            self.take(2).map(|b| u16::from_le_bytes([b[0], b[1]]))
+        }
+        fn u32(&mut self) -> Option<u32> {
+            self.take(4)
+                .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")))
+        }
+        fn u64(&mut self) -> Option<u64> {
+            self.take(8)
+                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        }
+        fn string(&mut self) -> Option<String> {
+            let n = self.u32()? as usize;
+            std::str::from_utf8(self.take(n)?).ok().map(String::from)
+        }
+        fn map(&mut self) -> Option<BTreeMap<String, String>> {
+            let n = self.u32()? as usize;
+            let mut inner = Bytes(self.take(n)?);
+            let mut out = BTreeMap::new();
+            while !inner.0.is_empty() {
+                let k = inner.string()?;
+                let v = inner.string()?;
+                out.insert(k, v);
+            }
+            Some(out)
+        }
+    }
+
+    pub fn channel(body: &[u8]) -> Option<Channel> {
+        let mut b = Bytes(body);
+        Some(Channel {
+            id: b.u16()?,
+            schema_id: b.u16()?,
+            topic: b.string()?,
+            message_encoding: b.string()?,
+            metadata: b.map()?,
+        })
+    }
+
+    pub fn metadata(body: &[u8]) -> Option<Metadata> {
+        let mut b = Bytes(body);
+        Some(Metadata {
+            name: b.string()?,
+            metadata: b.map()?,
+        })
+    }
+
+    pub fn message(body: &[u8]) -> Option<(MessageHeader, &[u8])> {
+        let mut b = Bytes(body);
+        let header = MessageHeader {
+            channel_id: b.u16()?,
+            sequence: b.u32()?,
+            log_time: b.u64()?,
+            publish_time: b.u64()?,
+        };
+        Some((header, b.0))
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn lengths_past_the_end_are_refused_not_allocated() {
+            // A metadata record whose name claims 4 GiB.
+            let mut body = vec![0xff, 0xff, 0xff, 0xff];
+            body.extend_from_slice(b"name");
+            assert!(metadata(&body).is_none());
+            let mut ok = 4u32.to_le_bytes().to_vec();
+            ok.extend_from_slice(b"name");
+            ok.extend_from_slice(&0u32.to_le_bytes());
+            assert_eq!(metadata(&ok).unwrap().name, "name");
+            assert!(message(&[0; 21]).is_none());
+            assert_eq!(message(&[0; 25]).unwrap().1.len(), 3);
+        }
+    }
 }

@@ -21,7 +21,7 @@ pub use scene::{ContactSpec, Pose, Scene};
 pub use sensor::Light;
 
 use crate::camera::Calibration;
-use crate::frame::{DeviceDescriptor, PixelLayout, RawFrame};
+use crate::frame::{DeviceDescriptor, EmbeddedLine, PixelLayout, RawFrame};
 use crate::geometry::LinkGeometry;
 use crate::recording::truth::{
     BendTruth, CentrelineSample, ContactTruth, StationDeflection, Tip, Truth,
@@ -142,6 +142,9 @@ pub struct Simulator {
 
 /// Host receive time after the device timestamp in simulated frames (USB transfer).
 const HOST_DELAY_NS: u64 = 1_500_000;
+/// Exposure and gain reported in the simulated stereo frames' embedded line.
+const SIM_EXPOSURE_US: u16 = 400;
+const SIM_GAIN: u8 = 16;
 
 impl Simulator {
     /// Prepares a simulator.
@@ -269,6 +272,15 @@ impl Simulator {
                     stride,
                 );
             }
+        }
+        if self.device.layout == PixelLayout::Y8i {
+            // As the LM-010 does: the frame counter, exposure and gain in the last pixels.
+            EmbeddedLine {
+                label: (index & 0x7F) as u8,
+                exposure_us: SIM_EXPOSURE_US,
+                gain: SIM_GAIN,
+            }
+            .write(&mut bytes);
         }
         let period = (1e9 / self.device.fps).round() as u64;
         let device_ns = index * period;
