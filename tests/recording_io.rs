@@ -167,17 +167,22 @@ fn chunks_close_every_64_frames_or_half_second() {
     let h = header(16, 8, 115.0);
     // At 200 fps the frame bound applies (64 frames = 0.32 s)...
     let fast = write(&h, &frames(300, 256, 200.0, 2), WriterOptions::default());
-    assert_eq!(chunks(&fast).len(), 5, "300 frames in chunks of at most 64");
+    // (Plus the chunk of channel definitions.)
+    assert_eq!(
+        chunks(&fast).len(),
+        1 + 5,
+        "300 frames in chunks of at most 64"
+    );
     // ...at 115 fps the time bound: 0.5 s is 58 frames...
     let camera = write(&h, &frames(300, 256, 115.0, 2), WriterOptions::default());
     assert_eq!(
         chunks(&camera).len(),
-        6,
+        1 + 6,
         "300 frames in chunks of at most 58"
     );
     // ...and at 10 fps 0.5 s is 5 frames.
     let slow = write(&h, &frames(50, 256, 10.0, 3), WriterOptions::default());
-    assert_eq!(chunks(&slow).len(), 10);
+    assert_eq!(chunks(&slow).len(), 1 + 10);
     let custom = WriterOptions {
         flush: FlushPolicy {
             max_frames: 7,
@@ -187,7 +192,7 @@ fn chunks_close_every_64_frames_or_half_second() {
     };
     assert_eq!(
         chunks(&write(&h, &frames(70, 256, 115.0, 4), custom)).len(),
-        10
+        1 + 10
     );
 }
 
@@ -211,7 +216,7 @@ fn a_cut_file_replays_up_to_its_last_complete_message() {
         );
         // Every chunk that ends before the cut is delivered whole (at 115 fps the 0.5 s bound
         // closes a chunk after 58 frames).
-        let whole: usize = cs.iter().filter(|(o, l)| o + l <= cut).count();
+        let whole: usize = cs.iter().skip(1).filter(|(o, l)| o + l <= cut).count();
         assert!(
             got.len() >= (whole * 58).min(200),
             "cut at {cut}: {} frames, {whole} whole chunks",
@@ -233,22 +238,26 @@ fn a_cut_file_replays_up_to_its_last_complete_message() {
 fn a_corrupt_chunk_is_skipped_with_a_warning() {
     let h = header(16, 8, 115.0);
     let fs = frames(200, 256, 115.0, 6);
-    let mut bytes = write(&h, &fs, WriterOptions::default());
-    let (off, len) = chunks(&bytes)[1];
-    for b in &mut bytes[off + len / 2..off + len / 2 + 16] {
-        *b ^= 0x5a;
+    let clean = write(&h, &fs, WriterOptions::default());
+    // Chunk 0 holds the channel definitions; damage each of the first two data chunks in turn.
+    for (k, lost) in [(1, 0..58), (2, 58..116)] {
+        let mut bytes = clean.clone();
+        let (off, len) = chunks(&bytes)[k];
+        for b in &mut bytes[off + len / 2..off + len / 2 + 16] {
+            *b ^= 0x5a;
+        }
+        let (_, items, report) = read(&bytes).unwrap();
+        let got = raw_frames(&items);
+        assert_eq!(report.corrupt_chunks.len(), 1, "{:?}", report.problems());
+        assert!(report.problems()[0].contains("corrupt chunk"));
+        // The other chunks' frames all arrive, in order; the damaged chunk's 58 do not.
+        let want: Vec<&RawFrame> = fs.iter().filter(|f| !lost.contains(&f.seq)).collect();
+        assert!(
+            got.iter().eq(want.iter().copied()),
+            "chunk {k}: frames {:?}",
+            got.iter().map(|f| f.seq).collect::<Vec<_>>()
+        );
     }
-    let (_, items, report) = read(&bytes).unwrap();
-    let got = raw_frames(&items);
-    assert_eq!(report.corrupt_chunks.len(), 1, "{:?}", report.problems());
-    assert!(report.problems()[0].contains("corrupt chunk"));
-    // The other chunks' frames all arrive, in order; the damaged chunk's (the second 58) do not.
-    let want: Vec<RawFrame> = fs
-        .iter()
-        .filter(|f| !(58..116).contains(&f.seq))
-        .cloned()
-        .collect();
-    assert_eq!(got, want);
 }
 
 #[test]

@@ -76,12 +76,14 @@ pub enum RecordingError {
         start: String,
     },
     /// The file has no raw frame channel.
-    #[error("{path}: no {RAW_TOPIC} channel (channels: {channels})")]
+    #[error("{path}: no {RAW_TOPIC} channel (channels: {channels}){damage}")]
     NoRawChannel {
         /// The file.
         path: PathBuf,
         /// The topics it does have.
         channels: String,
+        /// What damage reading met, if any, as `"; ..."` (the channel may have been in it).
+        damage: String,
     },
     /// The metadata is missing or malformed.
     #[error("{path}: {problem}")]

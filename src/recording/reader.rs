@@ -190,9 +190,14 @@ impl<R: Read> RecordingReader<R> {
             } else {
                 reader.report.topics.join(", ")
             };
+            let damage = match reader.report.problems().first() {
+                Some(p) => format!("; the file is damaged: {p}"),
+                None => String::new(),
+            };
             return Err(RecordingError::NoRawChannel {
                 path: reader.path,
                 channels,
+                damage,
             });
         }
         if reader.header.device.is_none() {

@@ -89,6 +89,9 @@ impl<W: Write + Seek> RecordingWriter<W> {
             mcap.add_schema("inflink.Truth", "jsonschema", TRUTH_JSON_SCHEMA.as_bytes())?;
         let truth = mcap.add_channel(schema, TRUTH_TOPIC, "json", &none)?;
         let state = mcap.add_channel(0, STATE_TOPIC, "json", &none)?;
+        // The channel records go into a chunk of their own, so that damage to a data chunk
+        // cannot take the channel definitions (and with them every later message) along.
+        mcap.flush()?;
         Ok(Self {
             mcap,
             raw,
