@@ -11,6 +11,32 @@
 //! Metadata records `inflink.device`, `inflink.calibration`, `inflink.geometry` and
 //! `inflink.provenance` describe the stream. This module owns the format; it knows nothing of
 //! how frames are made or used.
+//!
+//! Reading a bundled recording:
+//!
+//! ```
+//! use inflink::recording::{Item, RecordingReader};
+//!
+//! let mut reader = RecordingReader::open("recordings/stereo-rest.mcap")?;
+//! let frame_bytes = reader.header().device.frame_bytes();
+//! let (mut frames, mut truth) = (0, 0);
+//! while let Some(item) = reader.next_item()? {
+//!     match item {
+//!         Item::Frame(f) => {
+//!             assert_eq!(f.bytes.len(), frame_bytes);
+//!             frames += 1;
+//!         }
+//!         Item::Truth(t) => {
+//!             assert_eq!(t.deflection.len(), 12);
+//!             truth += 1;
+//!         }
+//!         Item::State(_) => {}
+//!     }
+//! }
+//! assert_eq!((frames, truth), (30, 30));
+//! assert!(reader.report().problems().is_empty());
+//! # Ok::<(), inflink::recording::RecordingError>(())
+//! ```
 
 mod reader;
 pub mod summary;
