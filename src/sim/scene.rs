@@ -113,7 +113,7 @@ impl Scene {
             twist: pose.twist,
             cap_axes,
         };
-        scene.mesh_wall(g);
+        scene.mesh_wall();
         scene.wall_triangles = scene.triangles.len();
         scene.mesh_cap(g);
         scene
@@ -156,7 +156,7 @@ impl Scene {
         &self.centreline
     }
 
-    fn mesh_wall(&mut self, _g: &LinkGeometry) {
+    fn mesh_wall(&mut self) {
         let stations = Self::stations(self.centreline.length());
         let cols = AZIMUTH_STEPS + 1;
         for &s in &stations {
