@@ -24,6 +24,29 @@ pub struct Centreline {
 /// Lateral tip displacement the model reaches at most, as a fraction of the length.
 pub const MAX_DEFLECTION_FRACTION: f64 = 0.5;
 
+/// Lateral tip displacement for curvature `k0` and its derivative in `k0`, by Simpson's rule:
+/// `x(L) = int sin(theta)`, `dx/dk0 = int cos(theta) (s - s^2 / 2L)`.
+fn tip_lateral(length: f64, k0: f64) -> (f64, f64) {
+    const N: usize = 1024;
+    let h = length / N as f64;
+    let (mut x, mut dx) = (0.0, 0.0);
+    for i in 0..=N {
+        let s = i as f64 * h;
+        let shape = s - s * s / (2.0 * length);
+        let (sin, cos) = (k0 * shape).sin_cos();
+        let w = if i == 0 || i == N {
+            1.0
+        } else if i % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
+        x += w * sin;
+        dx += w * cos * shape;
+    }
+    (x * h / 3.0, dx * h / 3.0)
+}
+
 impl Centreline {
     /// A straight link (the rest pose).
     pub fn straight(length: f64) -> Self {
@@ -37,18 +60,19 @@ impl Centreline {
         if tip_deflection <= 0.0 {
             return Self::with_curvature(length, 0.0, direction);
         }
-        // Lateral tip displacement grows monotonically with k0 over this bracket (the tip
-        // tangent turns by k0 L / 2, here at most 1.6 rad).
-        let (mut lo, mut hi) = (0.0, 3.2 / length);
-        for _ in 0..80 {
-            let mid = 0.5 * (lo + hi);
-            if Self::with_curvature(length, mid, direction).lateral(length) < tip_deflection {
-                lo = mid;
-            } else {
-                hi = mid;
+        // Newton on k0 from the small-deflection guess, kept inside the bracket where the
+        // lateral tip displacement grows monotonically with k0 (tip tangent up to 1.6 rad).
+        let (lo, hi) = (0.0, 3.2 / length);
+        let mut k0 = (3.0 * tip_deflection / (length * length)).min(hi);
+        for _ in 0..50 {
+            let (f, df) = tip_lateral(length, k0);
+            let step = (f - tip_deflection) / df;
+            k0 = (k0 - step).clamp(lo, hi);
+            if step.abs() < 1e-15 * (1.0 + k0) {
+                break;
             }
         }
-        Self::with_curvature(length, 0.5 * (lo + hi), direction)
+        Self::with_curvature(length, k0, direction)
     }
 
     fn with_curvature(length: f64, k0: f64, direction: f64) -> Self {
@@ -62,8 +86,10 @@ impl Centreline {
             // Simpson's rule on each interval.
             let (a, b) = (i as f64 * h, (i + 1) as f64 * h);
             let m = 0.5 * (a + b);
-            x += h / 6.0 * (theta(a).sin() + 4.0 * theta(m).sin() + theta(b).sin());
-            z += h / 6.0 * (theta(a).cos() + 4.0 * theta(m).cos() + theta(b).cos());
+            let ((sa, ca), (sm, cm), (sb, cb)) =
+                (theta(a).sin_cos(), theta(m).sin_cos(), theta(b).sin_cos());
+            x += h / 6.0 * (sa + 4.0 * sm + sb);
+            z += h / 6.0 * (ca + 4.0 * cm + cb);
             table.push((x, z));
         }
         Self {
@@ -78,10 +104,6 @@ impl Centreline {
     /// Tangent angle from the base axis at arc length `s`, radians.
     pub fn angle(&self, s: f64) -> f64 {
         self.k0 * (s - s * s / (2.0 * self.length))
-    }
-
-    fn lateral(&self, s: f64) -> f64 {
-        self.lookup(s).0
     }
 
     fn lookup(&self, s: f64) -> (f64, f64) {

@@ -294,6 +294,9 @@ impl Simulator {
         (frame, truth)
     }
 
+    /// Ground truth of a pose. Lengths are rounded to the nanometre and angles to the
+    /// nanoradian: far below anything measurable, and it keeps the JSON (and so the recording's
+    /// bytes) independent of last-bit differences between maths libraries.
     fn truth(
         &self,
         scene: &Scene,
@@ -311,9 +314,9 @@ impl Simulator {
                 let p = c.position(r.station());
                 StationDeflection {
                     ring: r.index,
-                    s: r.station(),
-                    x: p.x,
-                    y: p.y,
+                    s: nano(r.station()),
+                    x: nano(p.x),
+                    y: nano(p.y),
                 }
             })
             .collect();
@@ -324,20 +327,20 @@ impl Simulator {
                 let s = (k as f64 * 0.01).min(g.length);
                 let p = c.position(s);
                 CentrelineSample {
-                    s,
-                    x: p.x,
-                    y: p.y,
-                    z: p.z,
+                    s: nano(s),
+                    x: nano(p.x),
+                    y: nano(p.y),
+                    z: nano(p.z),
                 }
             })
             .collect();
         let contact = match pose.contact {
             Some(ct) if ct.depth > 0.0 => ContactTruth {
                 present: true,
-                s: Some(ct.s),
+                s: Some(nano(ct.s)),
                 ring: g.nearest_ring(ct.s),
-                direction: Some(ct.direction.rem_euclid(2.0 * std::f64::consts::PI)),
-                depth: Some(ct.depth),
+                direction: Some(nano(ct.direction.rem_euclid(2.0 * std::f64::consts::PI))),
+                depth: Some(nano(ct.depth)),
             },
             _ => ContactTruth::NONE,
         };
@@ -346,19 +349,24 @@ impl Simulator {
             t_ns,
             deflection,
             tip: Tip {
-                x: tip.x,
-                y: tip.y,
-                z: tip.z,
-                rotation: pose.twist,
+                x: nano(tip.x),
+                y: nano(tip.y),
+                z: nano(tip.z),
+                rotation: nano(pose.twist),
             },
             contact,
             centreline,
             bend: Some(BendTruth {
-                tip_deflection: pose.tip_deflection,
-                direction: pose.direction,
-                twist: pose.twist,
+                tip_deflection: nano(pose.tip_deflection),
+                direction: nano(pose.direction),
+                twist: nano(pose.twist),
             }),
             visibility,
         }
     }
+}
+
+/// Rounds to nine decimal places (nanometres, nanoradians).
+fn nano(v: f64) -> f64 {
+    (v * 1e9).round() / 1e9
 }
