@@ -18,3 +18,4 @@ pub mod geometry;
 pub mod outfile;
 pub mod recording;
 pub mod sim;
+pub mod vision;

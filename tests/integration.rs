@@ -16,3 +16,6 @@ mod bundled;
 
 /// The reader against the Python `mcap` implementation and a Python-written file.
 mod peer_mcap;
+
+/// Vision against analytic shapes and naive references.
+mod vision_shapes;

@@ -1,0 +1,21 @@
+//! Vision: from eye images to the features the estimators use.
+//!
+//! Conventions, used everywhere in this module and its outputs: image `x` to the right and `y`
+//! down, in pixels, the centre of pixel `(col, row)` at `(col, row)`; angles are radians,
+//! measured from `+x` towards `+y` (clockwise on screen). Binarisation puts pixels *above* the
+//! threshold in the foreground, as OpenCV's `THRESH_BINARY` and MATLAB's `imbinarize` do.
+//!
+//! Each stage has an exact reference definition (shared/reference/vision-algorithms.md) and is
+//! tested against OpenCV and scikit-image outputs committed as fixtures.
+
+mod clahe;
+mod gray;
+mod label;
+mod moments;
+mod otsu;
+
+pub use clahe::Clahe;
+pub use gray::rgb_to_gray;
+pub use label::{Component, Connectivity, Labeller};
+pub use moments::{Moments, Principal};
+pub use otsu::{binarize, histogram, otsu_threshold};

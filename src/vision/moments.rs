@@ -1,0 +1,179 @@
+//! Area, centroid and second moments of a region, and its principal axes.
+
+/// Raw moments up to second order: `m_pq = sum x^p y^q` over a region (image axes, pixel
+/// centres at integers), or the same integrals over a polygon (see [`Moments::of_polygon`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Moments {
+    /// Area (pixel count, or polygon area).
+    pub m00: f64,
+    /// First moment in x.
+    pub m10: f64,
+    /// First moment in y.
+    pub m01: f64,
+    /// Second moment in x.
+    pub m20: f64,
+    /// Mixed second moment.
+    pub m11: f64,
+    /// Second moment in y.
+    pub m02: f64,
+}
+
+/// Principal second moments and axes of a region.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Principal {
+    /// The larger eigenvalue of the central second-moment matrix `[[mu20, mu11], [mu11, mu02]]`
+    /// (pixels^4: sums, not divided by the area).
+    pub i1: f64,
+    /// The smaller eigenvalue (`i2 <= i1`).
+    pub i2: f64,
+    /// Direction of the major axis (the eigenvector of `i1`), radians from `+x` towards `+y`,
+    /// in `(-pi/2, pi/2]`.
+    pub angle1: f64,
+    /// Direction of the minor axis, `angle1 -+ pi/2`, in `(-pi/2, pi/2]`.
+    pub angle2: f64,
+}
+
+impl Moments {
+    /// Moments of a pixel set from its sums.
+    pub fn from_sums(n: u64, sx: u64, sy: u64, sxx: u64, sxy: u64, syy: u64) -> Self {
+        Self {
+            m00: n as f64,
+            m10: sx as f64,
+            m01: sy as f64,
+            m20: sxx as f64,
+            m11: sxy as f64,
+            m02: syy as f64,
+        }
+    }
+
+    /// Moments of the polygon through `points` (closed implicitly), by Green's theorem exactly
+    /// as OpenCV's contour moments: positive area whichever way the polygon runs.
+    pub fn of_polygon(points: &[(f64, f64)]) -> Self {
+        let n = points.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let (mut a00, mut a10, mut a01, mut a20, mut a11, mut a02) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut xp, mut yp) = points[n - 1];
+        for &(x, y) in points {
+            let dxy = xp * y - x * yp;
+            a00 += dxy;
+            a10 += dxy * (xp + x);
+            a01 += dxy * (yp + y);
+            a20 += dxy * (xp * (xp + x) + x * x);
+            a11 += dxy * (xp * (2.0 * yp + y) + x * (yp + 2.0 * y));
+            a02 += dxy * (yp * (yp + y) + y * y);
+            (xp, yp) = (x, y);
+        }
+        let s = if a00 < 0.0 { -1.0 } else { 1.0 };
+        Self {
+            m00: s * a00 / 2.0,
+            m10: s * a10 / 6.0,
+            m01: s * a01 / 6.0,
+            m20: s * a20 / 12.0,
+            m11: s * a11 / 24.0,
+            m02: s * a02 / 12.0,
+        }
+    }
+
+    /// Centroid `(x, y)`, or `None` for an empty region.
+    pub fn centroid(&self) -> Option<(f64, f64)> {
+        (self.m00 > 0.0).then(|| (self.m10 / self.m00, self.m01 / self.m00))
+    }
+
+    /// Central second moments `(mu20, mu11, mu02)` (zero for an empty region).
+    pub fn central(&self) -> (f64, f64, f64) {
+        let Some((cx, cy)) = self.centroid() else {
+            return (0.0, 0.0, 0.0);
+        };
+        (
+            self.m20 - self.m10 * cx,
+            self.m11 - self.m10 * cy,
+            self.m02 - self.m01 * cy,
+        )
+    }
+
+    /// Principal moments and axes.
+    pub fn principal(&self) -> Principal {
+        let (a, b, c) = self.central();
+        let mean = 0.5 * (a + c);
+        let r = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+        let angle1 = 0.5 * (2.0 * b).atan2(a - c);
+        let angle1 = if angle1 <= -std::f64::consts::FRAC_PI_2 {
+            angle1 + std::f64::consts::PI
+        } else {
+            angle1
+        };
+        let angle2 = if angle1 > 0.0 {
+            angle1 - std::f64::consts::FRAC_PI_2
+        } else {
+            angle1 + std::f64::consts::FRAC_PI_2
+        };
+        Principal {
+            i1: mean + r,
+            i2: (mean - r).max(0.0),
+            angle1,
+            angle2,
+        }
+    }
+
+    /// Adds another region's moments (disjoint union).
+    pub fn add(&mut self, o: &Self) {
+        self.m00 += o.m00;
+        self.m10 += o.m10;
+        self.m01 += o.m01;
+        self.m20 += o.m20;
+        self.m11 += o.m11;
+        self.m02 += o.m02;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn polygon_moments_of_a_rectangle_are_exact() {
+        // 4 x 2 rectangle from (1, 1): area 8, centroid (3, 2), mu20 = w^3 h / 12.
+        let m = Moments::of_polygon(&[(1.0, 1.0), (5.0, 1.0), (5.0, 3.0), (1.0, 3.0)]);
+        assert_eq!(m.m00, 8.0);
+        assert_eq!(m.centroid(), Some((3.0, 2.0)));
+        let (mu20, mu11, mu02) = m.central();
+        assert!(
+            (mu20 - 64.0 * 2.0 / 12.0).abs() < 1e-12
+                && mu11.abs() < 1e-12
+                && (mu02 - 4.0 * 8.0 / 12.0).abs() < 1e-12
+        );
+        // Either orientation gives the same positive moments.
+        let r = Moments::of_polygon(&[(1.0, 3.0), (5.0, 3.0), (5.0, 1.0), (1.0, 1.0)]);
+        assert_eq!(m, r);
+        let p = m.principal();
+        assert!(
+            p.i1 > p.i2 && p.angle1.abs() < 1e-12 && (p.angle2.abs() - FRAC_PI_2).abs() < 1e-12
+        );
+    }
+
+    #[test]
+    fn principal_axis_of_a_diagonal_segment() {
+        // Pixels on the line y = x: major axis at +45 degrees (x right, y down).
+        let pts: Vec<u64> = (0..10).collect();
+        let s = |f: &dyn Fn(u64) -> u64| pts.iter().map(|&i| f(i)).sum::<u64>();
+        let m = Moments::from_sums(
+            10,
+            s(&|i| i),
+            s(&|i| i),
+            s(&|i| i * i),
+            s(&|i| i * i),
+            s(&|i| i * i),
+        );
+        let p = m.principal();
+        assert!(
+            (p.angle1 - std::f64::consts::FRAC_PI_4).abs() < 1e-12,
+            "{}",
+            p.angle1
+        );
+        assert!(p.i2.abs() < 1e-9);
+        assert!(Moments::default().centroid().is_none());
+    }
+}

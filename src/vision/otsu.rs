@@ -1,0 +1,100 @@
+//! Otsu's threshold, exactly as OpenCV's `THRESH_OTSU` computes it.
+
+/// The 256-bin histogram of an 8-bit image.
+pub fn histogram(pixels: &[u8]) -> [u32; 256] {
+    // Four sub-histograms break the store-to-load dependency on runs of equal pixels.
+    let mut h = [[0u32; 256]; 4];
+    let mut chunks = pixels.chunks_exact(4);
+    for c in &mut chunks {
+        h[0][c[0] as usize] += 1;
+        h[1][c[1] as usize] += 1;
+        h[2][c[2] as usize] += 1;
+        h[3][c[3] as usize] += 1;
+    }
+    for &p in chunks.remainder() {
+        h[0][p as usize] += 1;
+    }
+    let mut out = [0u32; 256];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = h[0][i] + h[1][i] + h[2][i] + h[3][i];
+    }
+    out
+}
+
+/// Otsu's threshold of a histogram: the level `t` maximising the between-class variance of
+/// `{v <= t}` and `{v > t}`.
+///
+/// The arithmetic follows OpenCV's `getThreshVal_Otsu_8u` step for step (doubles, the same
+/// `FLT_EPSILON` guard, a strict `>`), so the **lowest** level of a tie or plateau wins and the
+/// result equals `cv2.threshold(img, 0, 255, THRESH_BINARY | THRESH_OTSU)[0]`. An empty or
+/// single-valued image gives 0.
+pub fn otsu_threshold(h: &[u32; 256]) -> u8 {
+    let n: f64 = h.iter().map(|&c| f64::from(c)).sum();
+    if n == 0.0 {
+        return 0;
+    }
+    let scale = 1.0 / n;
+    let mu = h
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| i as f64 * f64::from(c))
+        .sum::<f64>()
+        * scale;
+    let (mut mu1, mut q1) = (0.0f64, 0.0f64);
+    let (mut max_sigma, mut max_val) = (0.0f64, 0u8);
+    let eps = f64::from(f32::EPSILON);
+    for (i, &c) in h.iter().enumerate() {
+        let p_i = f64::from(c) * scale;
+        mu1 *= q1;
+        q1 += p_i;
+        let q2 = 1.0 - q1;
+        if q1.min(q2) < eps || q1.max(q2) > 1.0 - eps {
+            continue;
+        }
+        mu1 = (mu1 + i as f64 * p_i) / q1;
+        let mu2 = (mu - q1 * mu1) / q2;
+        let sigma = q1 * q2 * (mu1 - mu2) * (mu1 - mu2);
+        if sigma > max_sigma {
+            max_sigma = sigma;
+            max_val = i as u8;
+        }
+    }
+    max_val
+}
+
+/// Writes `1` for pixels above `threshold` and `0` for the rest.
+pub fn binarize(pixels: &[u8], threshold: u8, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend(pixels.iter().map(|&p| u8::from(p > threshold)));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_levels_split_between_them_at_the_lower() {
+        let mut img = vec![50u8; 100];
+        img.extend(vec![200u8; 60]);
+        let t = otsu_threshold(&histogram(&img));
+        // Every level from 50 to 199 separates the classes equally well; the lowest wins.
+        assert_eq!(t, 50);
+        let mut b = Vec::new();
+        binarize(&img, t, &mut b);
+        assert_eq!(b.iter().filter(|&&v| v == 1).count(), 60);
+    }
+
+    #[test]
+    fn degenerate_images_give_zero() {
+        assert_eq!(otsu_threshold(&histogram(&[])), 0);
+        assert_eq!(otsu_threshold(&histogram(&[7; 99])), 0);
+    }
+
+    #[test]
+    fn histogram_counts_every_pixel() {
+        let img: Vec<u8> = (0..1001u32).map(|i| (i * 7 % 256) as u8).collect();
+        let h = histogram(&img);
+        assert_eq!(h.iter().sum::<u32>(), 1001);
+        assert_eq!(h[0], img.iter().filter(|&&v| v == 0).count() as u32);
+    }
+}
