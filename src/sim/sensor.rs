@@ -20,9 +20,10 @@ pub enum Light {
     Led,
 }
 
-/// Irradiance at 1 m on a surface facing the LED, chosen so that the wall 0.1 m out is exposed
-/// at about full scale.
-const LED_GAIN: f64 = 0.028;
+/// Irradiance at 1 m on a surface facing the LED, in units of full-scale exposure: set (as an
+/// auto-exposure would) so that the brightest wall in view, a few centimetres from the LED,
+/// stays just below saturation while the far wall gets a few hundredths of that.
+const LED_GAIN: f64 = 1.0 / 300.0;
 /// Light that reaches every surface regardless of the LED (scatter in the membrane).
 const LED_AMBIENT: f64 = 0.002;
 
