@@ -19,3 +19,6 @@ mod peer_mcap;
 
 /// Vision against analytic shapes and naive references.
 mod vision_shapes;
+
+/// Vision against OpenCV and scikit-image.
+mod vision_peer;

@@ -13,9 +13,11 @@ mod gray;
 mod label;
 mod moments;
 mod otsu;
+mod trace;
 
 pub use clahe::Clahe;
 pub use gray::rgb_to_gray;
 pub use label::{Component, Connectivity, Labeller};
 pub use moments::{Moments, Principal};
 pub use otsu::{binarize, histogram, otsu_threshold};
+pub use trace::{Boundary, BoundaryKind, Tracer};
