@@ -22,3 +22,6 @@ mod vision_shapes;
 
 /// Vision against OpenCV and scikit-image.
 mod vision_peer;
+
+/// Marker identification on the bundled recordings against their truth.
+mod vision_recordings;

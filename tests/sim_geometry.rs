@@ -397,19 +397,58 @@ fn a_contact_dents_exactly_the_ring_it_should() {
 fn visibility_reports_the_partial_first_ring_and_hidden_far_rings() {
     let sim = clean(CameraKind::Stereo);
     let (_, rest) = render(&sim, &Pose::REST);
-    for eye in &rest.visibility {
+    let g = sim.config().geometry.clone();
+    for (eye, cal) in rest.visibility.iter().zip(&sim.calibration().eyes) {
         assert_eq!(
             eye.rings[0],
             Visibility::Partial,
             "{}: ring 1 is cut by the border",
             eye.eye
         );
+        assert!(eye.markers.iter().all(|v| *v == Visibility::Visible));
         assert!(
-            eye.rings[1..].iter().all(|v| *v == Visibility::Visible),
+            eye.rings.iter().all(|v| *v != Visibility::Hidden),
             "{:?}",
             eye.rings
         );
-        assert!(eye.markers.iter().all(|v| *v == Visibility::Visible));
+        // Rings count as visible while they and the gaps beside them are at least 2 px wide in
+        // the image; far out the spacing shrinks below that. Check the cut-over independently:
+        // the narrowest spacing over the ring's outline, from the projection formula.
+        let spacing = |i: usize| {
+            let r = &g.rings[i];
+            let before = if i > 0 { g.rings[i - 1].end } else { 0.0 };
+            let after = g.rings.get(i + 1).map_or(g.length, |n| n.start);
+            (0..90)
+                .map(|k| {
+                    let phi = TAU * k as f64 / 90.0;
+                    let p = |z: f64| {
+                        util::project(cal, [g.radius * phi.cos(), g.radius * phi.sin(), z])
+                    };
+                    let pts = [before, r.start, r.end, after].map(p);
+                    pts.windows(2)
+                        .enumerate()
+                        .filter(|(j, _)| i > 0 || *j > 0)
+                        .filter_map(|(_, w)| Some((w[0]?.0 - w[1]?.0).hypot(w[0]?.1 - w[1]?.1)))
+                        .fold(f64::INFINITY, f64::min)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        for i in 1..g.rings.len() {
+            let want = if spacing(i) >= 2.0 {
+                Visibility::Visible
+            } else {
+                Visibility::Partial
+            };
+            assert_eq!(
+                eye.rings[i],
+                want,
+                "{} ring {}: spacing {:.2} px",
+                eye.eye,
+                i + 1,
+                spacing(i)
+            );
+        }
+        assert_eq!(eye.rings[1], Visibility::Visible);
     }
     // A strong bend hides the far rings behind the near wall on the inside of the bend.
     let (_, bent) = render(

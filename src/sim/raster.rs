@@ -15,6 +15,12 @@ use std::f64::consts::PI;
 /// Marker for a pixel no triangle covers.
 const NONE: u32 = u32::MAX;
 
+/// Narrowest ring or gap, in image pixels, that counts as resolved. A light gap this wide still
+/// peaks well above the midpoint after the lens blur, so a global threshold keeps it open even
+/// in the low contrast of the far wall under LED light (at 1.5 px the LED recording's gaps
+/// break up where noise meets the threshold).
+pub const RESOLVED_PX: f64 = 2.0;
+
 /// Reflectances of the painted surfaces, per colour channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Materials {
@@ -217,17 +223,58 @@ impl EyeRaster {
                 _ => Visibility::Partial,
             }
         };
+        let project = |s: f64, k: usize| {
+            let p = scene.wall_point(s.min(g.length), 2.0 * PI * k as f64 / AROUND as f64);
+            eye.project([p.x, p.y, p.z])
+        };
         let rings = g
             .rings
             .iter()
-            .map(|r| {
+            .enumerate()
+            .map(|(i, r)| {
                 let inset = 0.02 * r.width();
                 let stations = [r.start + inset, r.station(), r.end - inset];
                 let mut pts = stations.into_iter().flat_map(|s| {
                     (0..AROUND)
                         .map(move |k| scene.wall_point(s, 2.0 * PI * k as f64 / AROUND as f64))
                 });
-                classify(&mut pts)
+                let seen = classify(&mut pts);
+                // In view but not resolved: somewhere the ring, or the light gap on either side
+                // of it, is narrower than RESOLVED_PX in the image, so no segmentation at this
+                // resolution can separate it from its neighbour.
+                let before = if i > 0 { g.rings[i - 1].end } else { 0.0 };
+                let after = g.rings.get(i + 1).map_or(g.length, |n| n.start);
+                let unresolved = (0..AROUND).any(|k| {
+                    let edges = [before, r.start, r.end, after].map(|s| project(s, k));
+                    edges
+                        .windows(2)
+                        .enumerate()
+                        .any(|(j, w)| match (w[0], w[1]) {
+                            // The gap before ring 1 is the base, not a painted edge.
+                            _ if i == 0 && j == 0 => false,
+                            (Some(a), Some(b)) => (a.0 - b.0).hypot(a.1 - b.1) < RESOLVED_PX,
+                            _ => false,
+                        })
+                });
+                // The light just beyond each edge must be in view too, or the ring merges with
+                // its neighbour in the image (a dent's bulge can hide the gap behind it).
+                let gap_hidden = [
+                    (i > 0).then_some(r.start - 0.1 * (r.start - before)),
+                    Some(r.end + 0.1 * (after - r.end)),
+                ]
+                .into_iter()
+                .flatten()
+                .any(|s| {
+                    (0..AROUND).any(|k| {
+                        let p = scene.wall_point(s, 2.0 * PI * k as f64 / AROUND as f64);
+                        !self.sees(eye, [p.x, p.y, p.z])
+                    })
+                });
+                if seen == Visibility::Visible && (unresolved || gap_hidden) {
+                    Visibility::Partial
+                } else {
+                    seen
+                }
             })
             .collect();
         let markers = cap

@@ -9,15 +9,21 @@
 //! tested against OpenCV and scikit-image outputs committed as fixtures.
 
 mod clahe;
+mod eye;
 mod gray;
 mod label;
+mod markers;
 mod moments;
 mod otsu;
 mod trace;
 
 pub use clahe::Clahe;
+pub use eye::{Binarisation, EyeProcessor};
 pub use gray::rgb_to_gray;
 pub use label::{Component, Connectivity, Labeller};
+pub use markers::{
+    CapObservation, EyeMarkers, Features, Found, RingModel, RingObservation, identify,
+};
 pub use moments::{Moments, Principal};
 pub use otsu::{binarize, histogram, otsu_threshold};
 pub use trace::{Boundary, BoundaryKind, Tracer};

@@ -165,6 +165,11 @@ impl Tracer {
         &self.points[b.start..b.start + b.len]
     }
 
+    /// The boundaries of the last trace.
+    pub fn boundaries(&self) -> &[Boundary] {
+        &self.boundaries
+    }
+
     /// The foreground labelling of the last trace.
     pub fn foreground(&self) -> &Labeller {
         &self.fg

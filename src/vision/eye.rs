@@ -1,0 +1,78 @@
+//! One eye image in, identified markers out: optional CLAHE, Otsu, tracing, identification.
+
+use super::clahe::Clahe;
+use super::markers::{EyeMarkers, RingModel, identify};
+use super::otsu::{binarize, histogram, otsu_threshold};
+use super::trace::Tracer;
+use crate::camera::EyeCalibration;
+use crate::geometry::LinkGeometry;
+
+/// Binarisation settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Binarisation {
+    /// CLAHE clip limit before Otsu, or `None` for plain Otsu (uniform light).
+    pub clahe_clip: Option<f64>,
+}
+
+/// Processes one eye's images frame after frame, keeping its buffers.
+#[derive(Debug, Clone)]
+pub struct EyeProcessor {
+    width: usize,
+    height: usize,
+    clahe: Option<Clahe>,
+    equalised: Vec<u8>,
+    binary: Vec<u8>,
+    threshold: u8,
+    tracer: Tracer,
+    model: RingModel,
+}
+
+impl EyeProcessor {
+    /// A processor for images from `eye` of a link with geometry `g`.
+    pub fn new(eye: &EyeCalibration, g: &LinkGeometry, b: Binarisation) -> Self {
+        Self {
+            width: eye.width as usize,
+            height: eye.height as usize,
+            clahe: b.clahe_clip.map(|c| Clahe::new(c, 8, 8)),
+            equalised: Vec::new(),
+            binary: Vec::new(),
+            threshold: 0,
+            tracer: Tracer::new(),
+            model: RingModel::new(eye, g),
+        }
+    }
+
+    /// Identifies the markers in one 8-bit image of the eye's size.
+    ///
+    /// # Panics
+    /// If `pixels` is not `width * height` bytes.
+    pub fn process(&mut self, pixels: &[u8]) -> EyeMarkers {
+        assert_eq!(pixels.len(), self.width * self.height, "eye image size");
+        let src = match &mut self.clahe {
+            Some(c) => {
+                c.apply(pixels, self.width, self.height, &mut self.equalised);
+                &self.equalised[..]
+            }
+            None => pixels,
+        };
+        self.threshold = otsu_threshold(&histogram(src));
+        binarize(src, self.threshold, &mut self.binary);
+        self.tracer.trace(&self.binary, self.width, self.height);
+        identify(&self.tracer, &self.model)
+    }
+
+    /// The binary image of the last frame (1 = light).
+    pub fn binary(&self) -> &[u8] {
+        &self.binary
+    }
+
+    /// The Otsu threshold of the last frame.
+    pub fn threshold(&self) -> u8 {
+        self.threshold
+    }
+
+    /// The tracer holding the last frame's boundaries.
+    pub fn tracer(&self) -> &Tracer {
+        &self.tracer
+    }
+}

@@ -1,0 +1,365 @@
+//! Marker identification: which region of a binarised eye image is which ring, which are the
+//! cap markers, and what each one's features are.
+//!
+//! The binary image has the light wall as foreground; dark rings and cap markers are holes in
+//! it. Looking down the link, the light gaps and dark rings nest: the outermost light gap has
+//! ring `k` as a hole, inside that hole lies the next light gap, and so on to the innermost
+//! light region (the last gap and the cap), whose holes are the cap markers. The identifier
+//! walks that chain from the outside in, always into the hole holding the most light (so a
+//! noise speck, which holds none, never diverts it), then numbers the chain's rings by matching
+//! their sizes to the sizes the calibration predicts for the link at rest. Rings cut by the
+//! image border are reported as partial; rings the chain never reached (hidden behind the bent
+//! wall, or merged by occlusion) as hidden — never guessed.
+
+use super::label::Component;
+use super::moments::Moments;
+use super::trace::{Boundary, BoundaryKind, Tracer};
+use crate::camera::EyeCalibration;
+use crate::geometry::LinkGeometry;
+use serde::Serialize;
+
+/// Regions smaller than this many pixels are noise, not markers.
+pub const MIN_REGION: u64 = 4;
+
+/// How much of a marker was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Found {
+    /// Whole, clear of the image border.
+    Visible,
+    /// Found but cut by the image border: features describe the visible part only.
+    Partial,
+    /// Not found in this image.
+    Hidden,
+}
+
+/// Features of one region: area, centroid and principal second moments.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Features {
+    /// Area, pixels (pixel count for blobs, polygon area for boundaries).
+    pub area: f64,
+    /// Centroid `(x, y)`, pixels.
+    pub centroid_px: (f64, f64),
+    /// Larger principal second moment, pixels^4.
+    pub i1: f64,
+    /// Smaller principal second moment, pixels^4.
+    pub i2: f64,
+    /// Major-axis direction, radians from +x towards +y.
+    pub angle1: f64,
+    /// Minor-axis direction, radians from +x towards +y.
+    pub angle2: f64,
+}
+
+impl Features {
+    /// The features of a set of moments (`None` when empty).
+    pub fn of(m: &Moments) -> Option<Self> {
+        let centroid_px = m.centroid()?;
+        let p = m.principal();
+        Some(Self {
+            area: m.m00,
+            centroid_px,
+            i1: p.i1,
+            i2: p.i2,
+            angle1: p.angle1,
+            angle2: p.angle2,
+        })
+    }
+}
+
+/// What was found of one ring.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RingObservation {
+    /// 1-based ring number.
+    pub ring: usize,
+    /// Found, partial or hidden.
+    pub found: Found,
+    /// The dark ring as a region (blob method, the complement image).
+    pub blob: Option<Features>,
+    /// The polygon of its outer edge (nearer the camera, larger in the image).
+    pub outer_edge: Option<Features>,
+    /// The polygon of its inner edge.
+    pub inner_edge: Option<Features>,
+    /// The light gap just inside the ring as a region (blob method, the binary image).
+    pub gap: Option<Features>,
+}
+
+/// What was found of one cap marker.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CapObservation {
+    /// 1-based marker number: for two dots, 1 is the one further left in the image.
+    pub marker: usize,
+    /// Found or hidden.
+    pub found: Found,
+    /// The marker as a region.
+    pub blob: Option<Features>,
+    /// The polygon of its edge (traced on the light pixels around it).
+    pub edge: Option<Features>,
+}
+
+/// Everything identified in one eye image.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EyeMarkers {
+    /// Ring 1 first.
+    pub rings: Vec<RingObservation>,
+    /// The cap markers.
+    pub cap: Vec<CapObservation>,
+}
+
+/// Where the calibration expects each ring of a link at rest, for numbering.
+#[derive(Debug, Clone)]
+pub struct RingModel {
+    /// Equivalent radius (sqrt(area / pi)) of each ring's outer edge at rest, pixels.
+    radii: Vec<f64>,
+    /// Number of cap markers.
+    cap_markers: usize,
+    /// Area of one cap marker's image at rest, pixels.
+    marker_area: f64,
+    /// Where the cap markers appear at rest, pixels.
+    marker_px: Vec<(f64, f64)>,
+}
+
+/// Largest mismatch, as |ln(measured / predicted)| of the equivalent radius, for a region to be
+/// taken as the ring the chain says it is. Bending changes a ring's image size by a few
+/// percent; two rings merged by a broken gap look tens of percent larger or smaller.
+pub const SIZE_TOLERANCE: f64 = 0.25;
+
+impl RingModel {
+    /// Predicts the rest-pose ring sizes for one eye.
+    pub fn new(eye: &EyeCalibration, g: &LinkGeometry) -> Self {
+        let radii = g
+            .rings
+            .iter()
+            .map(|r| {
+                // Area of the projected outer-edge circle (the projection of a circle is a
+                // closed curve around the image of the axis even for an off-axis eye).
+                let n = 180;
+                let poly: Vec<(f64, f64)> = (0..n)
+                    .filter_map(|k| {
+                        let t = std::f64::consts::TAU * k as f64 / n as f64;
+                        eye.project([g.radius * t.cos(), g.radius * t.sin(), r.start.max(1e-4)])
+                    })
+                    .collect();
+                (Moments::of_polygon(&poly).m00 / std::f64::consts::PI).sqrt()
+            })
+            .collect();
+        let (cap_markers, centres) = match g.cap {
+            crate::geometry::CapKind::Dots => (2, g.marker_centres().to_vec()),
+            crate::geometry::CapKind::T => (1, vec![(0.0, 0.0)]),
+        };
+        let marker_r = match g.cap {
+            crate::geometry::CapKind::Dots => 0.5 * g.marker_diameter,
+            // The T covers about 4.3 marker diameters squared; as a disc of equal area:
+            crate::geometry::CapKind::T => g.marker_diameter * (4.3 / std::f64::consts::PI).sqrt(),
+        };
+        let (cx, cy) = centres[0];
+        let poly: Vec<(f64, f64)> = (0..90)
+            .filter_map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / 90.0;
+                eye.project([cx + marker_r * t.cos(), cy + marker_r * t.sin(), g.length])
+            })
+            .collect();
+        let marker_area = Moments::of_polygon(&poly).m00;
+        let marker_px = centres
+            .iter()
+            .filter_map(|&(x, y)| eye.project([x, y, g.length]))
+            .collect();
+        Self {
+            radii,
+            cap_markers,
+            marker_area,
+            marker_px,
+        }
+    }
+}
+
+/// Identifies rings and cap markers from a traced binary image (foreground = light wall).
+pub fn identify(tracer: &Tracer, model: &RingModel) -> EyeMarkers {
+    let boundaries = tracer.boundaries();
+    let fg = tracer.foreground().components();
+    let bg = tracer.background().components();
+    let area_of = |b: &Boundary| -> f64 {
+        let pts: Vec<(f64, f64)> = tracer
+            .points(b)
+            .iter()
+            .map(|&(x, y)| (f64::from(x), f64::from(y)))
+            .collect();
+        Moments::of_polygon(&pts).m00
+    };
+    let poly = |b: &Boundary| -> Option<Features> {
+        let pts: Vec<(f64, f64)> = tracer
+            .points(b)
+            .iter()
+            .map(|&(x, y)| (f64::from(x), f64::from(y)))
+            .collect();
+        Features::of(&Moments::of_polygon(&pts))
+    };
+    // Children of each hole boundary: the outer boundaries of light components inside it.
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); boundaries.len()];
+    for (i, b) in boundaries.iter().enumerate() {
+        if b.kind == BoundaryKind::Outer {
+            if let Some(p) = b.parent {
+                children[p].push(i);
+            }
+        }
+    }
+    let big = |c: &Component| c.area() >= MIN_REGION;
+    // Area each boundary encloses: what a light region holds, including everything inside it.
+    let enclosed: Vec<f64> = boundaries.iter().map(area_of).collect();
+    let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
+    // The light region where the chain starts: the largest top-level light component.
+    let start = boundaries
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.kind == BoundaryKind::Outer && b.parent.is_none())
+        .max_by_key(|(i, _)| light_area(*i))
+        .map(|(i, _)| i);
+    // Walk inwards: (hole boundary, outer boundary of the light inside it). Into the hole, and
+    // then the light region, that encloses the most: a broken gap (a C-shaped light region left
+    // by a dent or an occlusion) encloses little, the next ring's gap the whole rest of the view.
+    let mut chain: Vec<(usize, usize)> = Vec::new();
+    let mut innermost = start;
+    while let Some(light) = innermost {
+        let comp = boundaries[light].component;
+        let next = boundaries
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.kind == BoundaryKind::Hole && b.component == comp)
+            .filter_map(|(h, _)| {
+                let main = children[h]
+                    .iter()
+                    .copied()
+                    .filter(|&c| light_area(c) >= MIN_REGION)
+                    .max_by(|&a, &b| enclosed[a].total_cmp(&enclosed[b]))?;
+                Some((h, main, enclosed[main]))
+            })
+            .max_by(|a, b| a.2.total_cmp(&b.2));
+        match next {
+            Some((h, main, _)) => {
+                chain.push((h, main));
+                innermost = Some(main);
+            }
+            None => break,
+        }
+    }
+    let n = model.radii.len();
+    let mut rings: Vec<RingObservation> = (1..=n)
+        .map(|ring| RingObservation {
+            ring,
+            found: Found::Hidden,
+            blob: None,
+            outer_edge: None,
+            inner_edge: None,
+            gap: None,
+        })
+        .collect();
+    // Number the chain: the offset whose predicted sizes fit the measured ones best.
+    let measured: Vec<f64> = chain
+        .iter()
+        .map(|&(h, _)| (area_of(&boundaries[h]) / std::f64::consts::PI).sqrt())
+        .collect();
+    let offset = (0..=n.saturating_sub(measured.len()))
+        .min_by(|&a, &b| {
+            // Truncated squares: junk at the inner end (merged far rings) cannot pull the
+            // numbering of the rings that do fit.
+            let cost = |o: usize| -> f64 {
+                measured
+                    .iter()
+                    .zip(&model.radii[o..])
+                    .map(|(m, p)| {
+                        (m.max(0.5).ln() - p.max(0.5).ln())
+                            .powi(2)
+                            .min(SIZE_TOLERANCE * SIZE_TOLERANCE)
+                    })
+                    .sum()
+            };
+            cost(a).total_cmp(&cost(b))
+        })
+        .unwrap_or(0);
+    // Walk the chain from the aligned start. Where a contact's bulge or an occlusion merges
+    // a ring with its neighbour, that element fits no ring and is skipped, and the walk
+    // re-anchors on the next element that fits one of the next few rings.
+    let err = |m: f64, j: usize| (m.max(0.5).ln() - model.radii[j].max(0.5).ln()).abs();
+    let mut expected = offset;
+    for (k, &(h, inner)) in chain.iter().enumerate() {
+        let Some(j) = (expected..(expected + 4).min(n))
+            .min_by(|&a, &b| err(measured[k], a).total_cmp(&err(measured[k], b)))
+        else {
+            break;
+        };
+        if err(measured[k], j) > SIZE_TOLERANCE {
+            continue;
+        }
+        expected = j + 1;
+        let hb = &boundaries[h];
+        let dark = hb.hole.map(|l| &bg[l as usize - 1]);
+        let gap = &fg[boundaries[inner].component as usize - 1];
+        rings[j] = RingObservation {
+            ring: j + 1,
+            found: Found::Visible,
+            blob: dark.and_then(|d| Features::of(&d.moments)),
+            outer_edge: poly(hb),
+            inner_edge: poly(&boundaries[inner]),
+            gap: big(gap).then(|| Features::of(&gap.moments)).flatten(),
+        };
+    }
+    // The ring just outside the chain, when it is cut by the border: the dark region the
+    // starting light region sits in touches the edge, so only its inner edge is a boundary.
+    if offset > 0 {
+        if let Some(s) = start {
+            let ring = &mut rings[offset - 1];
+            ring.found = Found::Partial;
+            ring.inner_edge = poly(&boundaries[s]);
+            let g = &fg[boundaries[s].component as usize - 1];
+            ring.gap = Features::of(&g.moments);
+        }
+    }
+    // Cap markers: dark holes holding no light, of about the marker's size and not elongated
+    // (a broken far ring leaves arcs), closest to where the markers sit at rest.
+    let mut candidates: Vec<(f64, CapObservation)> = Vec::new();
+    for (h, b) in boundaries.iter().enumerate() {
+        if b.kind != BoundaryKind::Hole || !children[h].is_empty() {
+            continue;
+        }
+        let Some(dark) = b.hole.map(|l| &bg[l as usize - 1]) else {
+            continue;
+        };
+        let Some(blob) = Features::of(&dark.moments) else {
+            continue;
+        };
+        let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
+        if !big(dark) || size > 1.4 || blob.i1 > 16.0 * blob.i2.max(1e-9) {
+            continue;
+        }
+        let near = model
+            .marker_px
+            .iter()
+            .map(|p| (p.0 - blob.centroid_px.0).hypot(p.1 - blob.centroid_px.1))
+            .fold(f64::INFINITY, f64::min);
+        candidates.push((
+            size + near / 50.0,
+            CapObservation {
+                marker: 0,
+                found: Found::Visible,
+                blob: Some(blob),
+                edge: poly(b),
+            },
+        ));
+    }
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    candidates.truncate(model.cap_markers);
+    let x = |o: &CapObservation| o.blob.map_or(0.0, |f| f.centroid_px.0);
+    candidates.sort_by(|a, b| x(&a.1).total_cmp(&x(&b.1)));
+    let mut cap: Vec<CapObservation> = candidates.into_iter().map(|(_, o)| o).collect();
+    while cap.len() < model.cap_markers {
+        cap.push(CapObservation {
+            marker: 0,
+            found: Found::Hidden,
+            blob: None,
+            edge: None,
+        });
+    }
+    for (i, c) in cap.iter_mut().enumerate() {
+        c.marker = i + 1;
+    }
+    EyeMarkers { rings, cap }
+}

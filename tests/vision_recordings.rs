@@ -1,0 +1,124 @@
+//! Marker identification on the bundled recordings, checked against the simulator's truth.
+
+use inflink::frame::split_stereo;
+use inflink::recording::truth::Visibility;
+use inflink::recording::{Item, RecordingReader};
+use inflink::vision::{Binarisation, EyeProcessor, Found};
+use std::path::Path;
+
+/// Per eye and frame, the rings and markers the truth calls visible that were not found
+/// visible with the right number ("missed"), and anything reported visible that the truth calls
+/// hidden ("guessed").
+fn mismatches(name: &str, clahe: Option<f64>) -> (usize, Vec<String>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name);
+    let mut r = RecordingReader::open(&path).unwrap();
+    let h = r.header();
+    let cal = h.calibration.clone().unwrap();
+    let g = h.geometry.clone().unwrap();
+    let mut eyes: Vec<EyeProcessor> = cal
+        .eyes
+        .iter()
+        .map(|e| EyeProcessor::new(e, &g, Binarisation { clahe_clip: clahe }))
+        .collect();
+    let (mut l, mut rr) = (Vec::new(), Vec::new());
+    let mut found = Vec::new();
+    let mut problems = Vec::new();
+    let mut checked = 0;
+    while let Some(item) = r.next_item().unwrap() {
+        match item {
+            Item::Frame(f) => {
+                split_stereo(
+                    &f.bytes,
+                    h.device.layout,
+                    h.device.width,
+                    h.device.height,
+                    &mut l,
+                    &mut rr,
+                )
+                .unwrap();
+                found = vec![eyes[0].process(&l), eyes[1].process(&rr)];
+            }
+            Item::Truth(t) => {
+                for (e, vis) in t.visibility.iter().enumerate() {
+                    let got = &found[e];
+                    for (k, v) in vis.rings.iter().enumerate() {
+                        let ours = got.rings[k].found;
+                        checked += 1;
+                        let bad = match v {
+                            Visibility::Visible if ours != Found::Visible => Some("missed"),
+                            Visibility::Hidden if ours != Found::Hidden => Some("guessed"),
+                            _ => None,
+                        };
+                        if let Some(what) = bad {
+                            problems.push(format!(
+                                "{what}: {name} frame {} {} ring {}: truth {v:?}, found {ours:?}",
+                                t.seq,
+                                vis.eye,
+                                k + 1
+                            ));
+                        }
+                    }
+                    for (k, v) in vis.markers.iter().enumerate() {
+                        let ours = got.cap[k].found;
+                        checked += 1;
+                        if (*v == Visibility::Visible) != (ours == Found::Visible) {
+                            let what = if ours == Found::Visible {
+                                "guessed"
+                            } else {
+                                "missed"
+                            };
+                            problems.push(format!(
+                                "{what}: {name} frame {} {} marker {}: truth {v:?}, found {ours:?}",
+                                t.seq,
+                                vis.eye,
+                                k + 1
+                            ));
+                        }
+                    }
+                }
+            }
+            Item::State(_) => {}
+        }
+    }
+    (checked, problems)
+}
+
+#[test]
+fn every_visible_ring_and_marker_is_found_with_its_number() {
+    let mut all = Vec::new();
+    for (name, clahe) in [
+        ("stereo-rest.mcap", None),
+        ("stereo-bend.mcap", None),
+        ("stereo-multi.mcap", None),
+        ("stereo-led.mcap", Some(40.0)),
+    ] {
+        let (checked, problems) = mismatches(name, clahe);
+        assert!(checked >= 30 * 2 * 14, "{name}: {checked}");
+        all.extend(problems);
+    }
+    assert!(
+        all.is_empty(),
+        "{} problems:\n{}",
+        all.len(),
+        all.join("\n")
+    );
+}
+
+#[test]
+fn contacts_never_cause_a_guess_and_rarely_a_miss() {
+    // A dent's bulge can break the light gap behind it somewhere away from the ring's own
+    // edges; the ring is then reported hidden rather than numbered by a guess.
+    let (checked, problems) = mismatches("stereo-contact.mcap", None);
+    let guessed: Vec<&String> = problems
+        .iter()
+        .filter(|p| p.starts_with("guessed"))
+        .collect();
+    assert!(guessed.is_empty(), "{guessed:?}");
+    assert!(
+        (problems.len() as f64) < 0.01 * checked as f64,
+        "{} of {checked}: {problems:?}",
+        problems.len()
+    );
+}
