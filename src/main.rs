@@ -26,6 +26,7 @@ struct Args {
 enum Command {
     Sim(cli::sim::SimArgs),
     Info(cli::info::InfoArgs),
+    Features(cli::features::FeaturesArgs),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +42,7 @@ fn main() -> ExitCode {
     let result = match args.command {
         Command::Sim(a) => cli::sim::run(a),
         Command::Info(a) => cli::info::run(a),
+        Command::Features(a) => cli::features::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -210,3 +210,105 @@ fn every_scenario_camera_and_light_renders() {
         assert!(ok, "{a:?}: {e}");
     }
 }
+
+#[test]
+fn features_of_a_recording_frame_as_json_and_overlay() {
+    let dir = tempdir();
+    let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-rest.mcap");
+    let png = dir.path().join("overlay.png");
+    let (ok, stdout, stderr) = run(&[
+        "features",
+        rec.to_str().unwrap(),
+        "--frame",
+        "3",
+        "--json",
+        "--overlay",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let eyes = v["eyes"].as_array().unwrap();
+    assert_eq!(eyes.len(), 2);
+    for e in eyes {
+        let rings = e["markers"]["rings"].as_array().unwrap();
+        assert_eq!(rings.len(), 12);
+        assert_eq!(rings[0]["found"], "partial");
+        for r in &rings[1..6] {
+            assert_eq!(r["found"], "visible", "{r}");
+            assert!(
+                r["outer_edge"]["area"].as_f64().unwrap()
+                    > r["inner_edge"]["area"].as_f64().unwrap()
+            );
+        }
+        assert!(
+            e["markers"]["cap"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|c| c["found"] == "visible")
+        );
+    }
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (1284, 480));
+}
+
+#[test]
+fn features_of_images_and_bad_inputs() {
+    let fx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vision");
+    // One eye saved as a PNG: calibrated from its size.
+    let (ok, out, e) = run(&[
+        "features",
+        fx.join("bend15_left.png").to_str().unwrap(),
+        "--eye",
+        "left",
+        "--method",
+        "blob",
+    ]);
+    assert!(ok, "{e}");
+    assert!(out.contains("ring 2     visible  ring"), "{out}");
+    // Another size: segmented, not identified.
+    let (ok, out, _) = run(&["features", fx.join("shapes.png").to_str().unwrap()]);
+    assert!(ok && out.contains("markers not identified"), "{out}");
+    let dir = tempdir();
+    // Blank, saturated and noise frames: an answer, not a panic.
+    for (name, fill) in [("black.png", 0u8), ("white.png", 255u8)] {
+        let p = dir.path().join(name);
+        image::save_buffer(
+            &p,
+            &vec![fill; 640 * 240],
+            640,
+            240,
+            image::ExtendedColorType::L8,
+        )
+        .unwrap();
+        let (ok, out, e) = run(&["features", p.to_str().unwrap(), "--json"]);
+        assert!(ok, "{name}: {e}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert!(
+            v["eyes"][0]["markers"]["rings"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|r| r["found"] == "hidden")
+        );
+    }
+    let noise: Vec<u8> = (0..640 * 240u32)
+        .map(|i| (i.wrapping_mul(2654435761) >> 24) as u8)
+        .collect();
+    let p = dir.path().join("noise.png");
+    image::save_buffer(&p, &noise, 640, 240, image::ExtendedColorType::L8).unwrap();
+    assert!(run(&["features", p.to_str().unwrap(), "--clahe", "40"]).0);
+    // Not an image at all, a frame that is not there, a bad clip limit.
+    let t = dir.path().join("notes.txt");
+    std::fs::write(&t, "hello").unwrap();
+    let (ok, _, e) = run(&["features", t.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("not a recording, and not a PNG or PGM image"),
+        "{e}"
+    );
+    let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-rest.mcap");
+    let (ok, _, e) = run(&["features", rec.to_str().unwrap(), "--frame", "99"]);
+    assert!(!ok && e.contains("no frame 99"), "{e}");
+    let (ok, _, e) = run(&["features", rec.to_str().unwrap(), "--clahe", "-1"]);
+    assert!(!ok && e.contains("--clahe"), "{e}");
+}

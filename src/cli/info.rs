@@ -95,7 +95,7 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         .with_context(|| format!("writing frame {k}"))?;
         if !a.json {
             // Asked for a picture: say where it went and skip the description.
-            println!("wrote frame {k} (seq {}) to {}", frame.seq, png.display());
+            outln!("wrote frame {k} (seq {}) to {}", frame.seq, png.display());
             return Ok(());
         }
     }
@@ -118,12 +118,12 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
             "complete": summary.complete,
             "problems": summary.problems,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
     let d = &header.device;
-    println!("{}", a.input.display());
-    println!(
+    outln!("{}", a.input.display());
+    outln!(
         "  device       {} ({}, {}x{} per eye, {} eye{}, {} fps nominal, {} bytes per frame)",
         d.vid_pid,
         d.layout,
@@ -137,7 +137,7 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     match &header.calibration {
         Some(c) => {
             for e in &c.eyes {
-                println!(
+                outln!(
                     "  calibration  {:<5} {:?} {}x{}, fx {:.2} fy {:.2} px, centre ({:.1}, {:.1}), at ({:.3}, {:.3}, {:.3}) m, {} deg",
                     e.name,
                     e.projection,
@@ -154,13 +154,13 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
                 );
             }
             if c.eyes.len() > 1 {
-                println!("               baseline {:.4} m", c.baseline);
+                outln!("               baseline {:.4} m", c.baseline);
             }
         }
-        None => println!("  calibration  none"),
+        None => outln!("  calibration  none"),
     }
     match &header.geometry {
-        Some(g) => println!(
+        Some(g) => outln!(
             "  geometry     link {} m long, radius {} m, {:?} pattern with {} bands, {:?} cap",
             g.length,
             g.radius,
@@ -168,12 +168,12 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
             g.rings.len(),
             g.cap
         ),
-        None => println!("  geometry     unknown"),
+        None => outln!("  geometry     unknown"),
     }
     let seq = summary
         .seq_range
         .map_or("-".to_string(), |(a, b)| format!("seq {a}..{b}"));
-    println!(
+    outln!(
         "  frames       {} ({seq}{}), {:.3} s, {:.1} frames/s",
         summary.frames,
         if summary.missing > 0 {
@@ -184,8 +184,8 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         summary.duration_s,
         summary.rate_fps
     );
-    println!("  channels     {}", summary.topics.join(", "));
-    println!(
+    outln!("  channels     {}", summary.topics.join(", "));
+    outln!(
         "  truth        {}",
         if summary.truth > 0 {
             format!("yes ({} frames)", summary.truth)
@@ -194,7 +194,7 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         }
     );
     if summary.states > 0 {
-        println!("  states       {}", summary.states);
+        outln!("  states       {}", summary.states);
     }
     if !header.provenance.is_empty() {
         let p: Vec<String> = header
@@ -202,13 +202,13 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
             .iter()
             .map(|(k, v)| format!("{k}={v}"))
             .collect();
-        println!("  provenance   {}", p.join(" "));
+        outln!("  provenance   {}", p.join(" "));
     }
     if !summary.complete {
-        println!("  closed       no (no summary section: the writer did not finish)");
+        outln!("  closed       no (no summary section: the writer did not finish)");
     }
     for p in &summary.problems {
-        println!("  warning      {p}");
+        outln!("  warning      {p}");
     }
     Ok(())
 }

@@ -1,5 +1,16 @@
 //! Subcommands of the `inflink` binary: each parses its own arguments and calls the library.
 
+/// Like `println!`, but returns the error (a closed pipe ends the command quietly in `main`)
+/// instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+pub mod draw;
+pub mod features;
 pub mod info;
 pub mod sim;
 

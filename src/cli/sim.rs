@@ -226,9 +226,9 @@ pub fn run(a: SimArgs) -> anyhow::Result<()> {
             "frames_per_second": poses.len() as f64 / seconds, "scenario": a.scenario,
             "camera": a.camera, "light": a.light,
         });
-        println!("{v}");
+        outln!("{v}");
     } else {
-        println!(
+        outln!(
             "wrote {} ({} frames, {:.1} MB) in {:.1} s, {:.1} frames/s",
             path.display(),
             poses.len(),
@@ -324,9 +324,9 @@ fn bench(simulator: &Simulator, poses: &[Pose], json: bool) -> anyhow::Result<()
             "camera": camera, "frames": poses.len(), "median_frame_s": q(0.5), "p90_frame_s": q(0.9),
             "single_thread_fps": 1.0 / q(0.5), "threads": workers, "parallel_fps": parallel,
         });
-        println!("{v}");
+        outln!("{v}");
     } else {
-        println!(
+        outln!(
             "{camera:?} frames: median {:.1} ms, p90 {:.1} ms per frame on one thread ({:.1} frames/s); {:.1} frames/s on {workers} threads",
             q(0.5) * 1e3,
             q(0.9) * 1e3,
