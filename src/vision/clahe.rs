@@ -15,6 +15,7 @@ pub struct Clahe {
     tiles_y: usize,
     luts: Vec<u8>,
     padded: Vec<u8>,
+    columns: Vec<(u32, u32, f32, f32)>,
 }
 
 impl Clahe {
@@ -34,6 +35,7 @@ impl Clahe {
             tiles_y,
             luts: Vec::new(),
             padded: Vec::new(),
+            columns: Vec::new(),
         }
     }
 
@@ -102,11 +104,22 @@ impl Clahe {
                 let mut sum = 0i64;
                 for (l, &h) in lut.iter_mut().zip(&hist) {
                     sum += h;
-                    *l = saturate_u8((sum as f32 * lut_scale).round_ties_even());
+                    *l = saturate_u8(round_even(sum as f32 * lut_scale));
                 }
             }
         }
         let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
+        // Per-column LUT offsets and weights, as OpenCV precomputes them (same f32 arithmetic,
+        // so the result stays bit-exact).
+        self.columns.clear();
+        self.columns.extend((0..width).map(|x| {
+            let txf = x as f32 * inv_tw - 0.5;
+            let tx1f = txf.floor();
+            let xa = txf - tx1f;
+            let tx1 = (tx1f as isize).max(0) as usize * 256;
+            let tx2 = ((tx1f as isize + 1) as usize).min(tx - 1) * 256;
+            (tx1 as u32, tx2 as u32, xa, 1.0 - xa)
+        }));
         for y in 0..height {
             let tyf = y as f32 * inv_th - 0.5;
             let ty1f = tyf.floor();
@@ -114,22 +127,32 @@ impl Clahe {
             let ya1 = 1.0 - ya;
             let ty1 = (ty1f as isize).max(0) as usize;
             let ty2 = ((ty1f as isize + 1) as usize).min(ty - 1);
-            let (row1, row2) = (ty1 * tx * 256, ty2 * tx * 256);
-            for x in 0..width {
-                let txf = x as f32 * inv_tw - 0.5;
-                let tx1f = txf.floor();
-                let xa = txf - tx1f;
-                let xa1 = 1.0 - xa;
-                let tx1 = (tx1f as isize).max(0) as usize * 256;
-                let tx2 = ((tx1f as isize + 1) as usize).min(tx - 1) * 256;
-                let v = src[y * width + x] as usize;
-                let l = &self.luts;
-                let res = (f32::from(l[row1 + tx1 + v]) * xa1 + f32::from(l[row1 + tx2 + v]) * xa)
-                    * ya1
-                    + (f32::from(l[row2 + tx1 + v]) * xa1 + f32::from(l[row2 + tx2 + v]) * xa) * ya;
-                dst[y * width + x] = saturate_u8(res.round_ties_even());
+            let l1 = &self.luts[ty1 * tx * 256..(ty1 + 1) * tx * 256];
+            let l2 = &self.luts[ty2 * tx * 256..(ty2 + 1) * tx * 256];
+            let (srow, drow) = (
+                &src[y * width..(y + 1) * width],
+                &mut dst[y * width..(y + 1) * width],
+            );
+            for ((d, &v), &(i1, i2, xa, xa1)) in drow.iter_mut().zip(srow).zip(&self.columns) {
+                let (i1, i2) = (i1 as usize + v as usize, i2 as usize + v as usize);
+                let res = (f32::from(l1[i1]) * xa1 + f32::from(l1[i2]) * xa) * ya1
+                    + (f32::from(l2[i1]) * xa1 + f32::from(l2[i2]) * xa) * ya;
+                *d = saturate_u8(round_even(res));
             }
         }
+    }
+}
+
+/// Rounds half to even like `f32::round_ties_even`, for `0 <= v < 2^22`, without the libm call:
+/// adding 2^23 leaves no fraction bits, so the FPU's default rounding (to nearest, ties to even)
+/// does the work.
+#[inline]
+fn round_even(v: f32) -> f32 {
+    const MAGIC: f32 = 8_388_608.0;
+    if (0.0..4_194_304.0).contains(&v) {
+        (v + MAGIC) - MAGIC
+    } else {
+        v.round_ties_even()
     }
 }
 
@@ -174,6 +197,17 @@ mod tests {
         let mut c = Clahe::new(2.0, 2, 2);
         c.apply(&[100; 16 * 8], 16, 8, &mut out);
         assert!(out.iter().all(|&v| v == out[0]) && out[0] < 255 && out[0] > 0);
+    }
+
+    #[test]
+    fn fast_rounding_is_ties_to_even() {
+        for k in 0..100_000u32 {
+            let v = k as f32 * 0.0625 / 3.0;
+            assert_eq!(round_even(v), v.round_ties_even(), "{v}");
+        }
+        for v in [0.5f32, 1.5, 2.5, 254.5, 255.5, -1.0, 1e7] {
+            assert_eq!(round_even(v), v.round_ties_even(), "{v}");
+        }
     }
 
     #[test]

@@ -1,10 +1,10 @@
 //! Connected-component labelling with per-component statistics and raster moments.
 //!
-//! Two passes over the image with a union-find of provisional labels: the first links each
-//! foreground pixel to its already-visited neighbours (W, NW, N, NE for 8-connectivity; W, N
-//! for 4), the second resolves labels and accumulates each component's sums. Final labels are
-//! numbered from 1 in raster order of each component's first pixel. Buffers are kept between
-//! calls, so labelling frame after frame allocates nothing once they have grown.
+//! Run-based: each row is cut into runs of the wanted value, each run is linked (union-find)
+//! to the runs of the row above that touch it (overlapping, or diagonally adjacent for
+//! 8-connectivity), and each component's sums are accumulated per run in closed form. Final
+//! labels are numbered from 1 in raster order of each component's first pixel. Buffers are kept
+//! between calls, so labelling frame after frame allocates nothing once they have grown.
 
 use super::moments::Moments;
 
@@ -59,6 +59,8 @@ struct Acc {
 #[derive(Debug, Default, Clone)]
 pub struct Labeller {
     labels: Vec<u32>,
+    runs: Vec<Run>,
+    row_start: Vec<usize>,
     parent: Vec<u32>,
     remap: Vec<u32>,
     acc: Vec<Acc>,
@@ -87,101 +89,83 @@ impl Labeller {
     ) -> &[Component] {
         assert_eq!(image.len(), width * height, "image size");
         self.width = width;
-        self.labels.clear();
-        self.labels.resize(image.len(), 0);
+        self.runs.clear();
+        self.row_start.clear();
         self.parent.clear();
-        self.parent.push(0);
-        // First pass: provisional labels and equivalences.
+        // Pass 1: runs, linked to the touching runs of the row above.
+        let reach = usize::from(conn == Connectivity::Eight);
         for y in 0..height {
-            for x in 0..width {
-                let i = y * width + x;
-                if image[i] != value {
+            let row = &image[y * width..(y + 1) * width];
+            let above = self.row_start.last().map_or(0..0, |&s| s..self.runs.len());
+            self.row_start.push(self.runs.len());
+            let mut j = above.start;
+            let mut x = 0;
+            while x < width {
+                if row[x] != value {
+                    x += 1;
                     continue;
                 }
-                let mut best = 0u32;
-                let mut neighbours = [0u32; 4];
-                let mut k = 0;
-                if x > 0 {
-                    neighbours[k] = self.labels[i - 1];
+                let x0 = x;
+                while x < width && row[x] == value {
+                    x += 1;
+                }
+                let x1 = x - 1;
+                let label = self.parent.len() as u32;
+                self.parent.push(label);
+                // Runs above that touch [x0 - reach, x1 + reach].
+                while j < above.end && self.runs[j].x1 as usize + reach < x0 {
+                    j += 1;
+                }
+                let mut k = j;
+                while k < above.end && self.runs[k].x0 as usize <= x1 + reach {
+                    union(&mut self.parent, label, self.runs[k].label);
                     k += 1;
                 }
-                if y > 0 {
-                    let up = i - width;
-                    neighbours[k] = self.labels[up];
-                    k += 1;
-                    if conn == Connectivity::Eight {
-                        if x > 0 {
-                            neighbours[k] = self.labels[up - 1];
-                            k += 1;
-                        }
-                        if x + 1 < width {
-                            neighbours[k] = self.labels[up + 1];
-                            k += 1;
-                        }
-                    }
-                }
-                for &l in &neighbours[..k] {
-                    if l != 0 {
-                        let r = find(&mut self.parent, l);
-                        best = if best == 0 { r } else { best.min(r) };
-                    }
-                }
-                if best == 0 {
-                    best = self.parent.len() as u32;
-                    self.parent.push(best);
-                } else {
-                    for &l in &neighbours[..k] {
-                        if l != 0 {
-                            let r = find(&mut self.parent, l);
-                            if r != best {
-                                let (lo, hi) = (r.min(best), r.max(best));
-                                self.parent[hi as usize] = lo;
-                                best = lo;
-                            }
-                        }
-                    }
-                }
-                self.labels[i] = best;
+                self.runs.push(Run {
+                    y: y as u32,
+                    x0: x0 as u32,
+                    x1: x1 as u32,
+                    label,
+                });
             }
         }
-        // Second pass: final labels in raster order of first pixels, and the sums.
+        // Pass 2: final labels in raster order of first runs, sums per run, label image.
         self.remap.clear();
         self.remap.resize(self.parent.len(), 0);
         self.acc.clear();
-        for y in 0..height {
-            for x in 0..width {
-                let i = y * width + x;
-                let l = self.labels[i];
-                if l == 0 {
-                    continue;
-                }
-                let root = find(&mut self.parent, l) as usize;
-                if self.remap[root] == 0 {
-                    self.acc.push(Acc {
-                        x0: x as u32,
-                        y0: y as u32,
-                        x1: x as u32,
-                        y1: y as u32,
-                        first: (x as u32, y as u32),
-                        ..Acc::default()
-                    });
-                    self.remap[root] = self.acc.len() as u32;
-                }
-                let f = self.remap[root];
-                self.labels[i] = f;
-                let a = &mut self.acc[f as usize - 1];
-                let (xu, yu) = (x as u64, y as u64);
-                a.n += 1;
-                a.sx += xu;
-                a.sy += yu;
-                a.sxx += xu * xu;
-                a.sxy += xu * yu;
-                a.syy += yu * yu;
-                a.x0 = a.x0.min(x as u32);
-                a.x1 = a.x1.max(x as u32);
-                a.y1 = y as u32;
-                a.border |= x == 0 || y == 0 || x + 1 == width || y + 1 == height;
+        self.labels.clear();
+        self.labels.resize(image.len(), 0);
+        for r in &self.runs {
+            let root = find(&mut self.parent, r.label) as usize;
+            if self.remap[root] == 0 {
+                self.acc.push(Acc {
+                    x0: r.x0,
+                    y0: r.y,
+                    x1: r.x1,
+                    y1: r.y,
+                    first: (r.x0, r.y),
+                    ..Acc::default()
+                });
+                self.remap[root] = self.acc.len() as u32;
             }
+            let f = self.remap[root];
+            let (y, x0, x1) = (r.y as usize, r.x0 as usize, r.x1 as usize);
+            self.labels[y * width + x0..=y * width + x1].fill(f);
+            let a = &mut self.acc[f as usize - 1];
+            let (n, yu, a0, a1) = ((x1 - x0 + 1) as u64, y as u64, x0 as u64, x1 as u64);
+            let sx = n * (a0 + a1) / 2;
+            // Sum of squares over [x0, x1]: S(x1) - S(x0 - 1), S(k) = k (k + 1) (2k + 1) / 6.
+            let s2 = |k: u64| k * (k + 1) * (2 * k + 1) / 6;
+            a.n += n;
+            a.sx += sx;
+            a.sy += n * yu;
+            a.sxx += s2(a1) - if a0 > 0 { s2(a0 - 1) } else { 0 };
+            a.sxy += yu * sx;
+            a.syy += n * yu * yu;
+            a.x0 = a.x0.min(r.x0);
+            a.x1 = a.x1.max(r.x1);
+            a.y1 = r.y;
+            a.border |= x0 == 0 || y == 0 || x1 + 1 == width || y + 1 == height;
         }
         self.components.clear();
         self.components
@@ -203,6 +187,24 @@ impl Labeller {
     /// The components of the last call.
     pub fn components(&self) -> &[Component] {
         &self.components
+    }
+}
+
+/// A horizontal run of pixels with a provisional label.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    y: u32,
+    x0: u32,
+    x1: u32,
+    label: u32,
+}
+
+/// Joins the sets of `a` and `b`, keeping the smaller root.
+fn union(parent: &mut [u32], a: u32, b: u32) {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra != rb {
+        let (lo, hi) = (ra.min(rb), ra.max(rb));
+        parent[hi as usize] = lo;
     }
 }
 

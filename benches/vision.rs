@@ -1,0 +1,96 @@
+//! Per-frame cost of the vision stage on the bundled recordings' frames: both eyes of a stereo
+//! frame through (CLAHE), Otsu, labelling, tracing, moments and identification, one thread.
+//!
+//! `cargo bench --bench vision`; tools/bench/opencv_vision.py times OpenCV's equivalent calls
+//! on the same frames for the side-by-side ratio.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use inflink::frame::split_stereo;
+use inflink::recording::{Item, RecordingReader};
+use inflink::vision::{Binarisation, EyeProcessor};
+use std::hint::black_box;
+use std::path::Path;
+
+/// The left and right eyes of the first `n` frames of a bundled recording, and its processors.
+fn frames(
+    name: &str,
+    n: usize,
+    clahe: Option<f64>,
+) -> (Vec<(Vec<u8>, Vec<u8>)>, Vec<EyeProcessor>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name);
+    let mut r = RecordingReader::open(path).unwrap();
+    let h = r.header();
+    let cal = h.calibration.clone().unwrap();
+    let g = h.geometry.clone().unwrap();
+    let mut out = Vec::new();
+    while let Some(item) = r.next_item().unwrap() {
+        if let Item::Frame(f) = item {
+            let (mut l, mut rr) = (Vec::new(), Vec::new());
+            split_stereo(
+                &f.bytes,
+                h.device.layout,
+                h.device.width,
+                h.device.height,
+                &mut l,
+                &mut rr,
+            )
+            .unwrap();
+            out.push((l, rr));
+            if out.len() == n {
+                break;
+            }
+        }
+    }
+    let procs = cal
+        .eyes
+        .iter()
+        .map(|e| EyeProcessor::new(e, &g, Binarisation { clahe_clip: clahe }))
+        .collect();
+    (out, procs)
+}
+
+fn stereo(c: &mut Criterion) {
+    for (label, name, clahe) in [
+        ("stereo frame, uniform light", "stereo-multi.mcap", None),
+        ("stereo frame, LED + CLAHE", "stereo-led.mcap", Some(40.0)),
+    ] {
+        let (frames, mut p) = frames(name, 30, clahe);
+        let mut k = 0;
+        c.bench_function(label, |b| {
+            b.iter(|| {
+                let (l, r) = &frames[k % frames.len()];
+                k += 1;
+                black_box(p[0].process(l));
+                black_box(p[1].process(r));
+            })
+        });
+    }
+}
+
+/// The stages on one eye, to see where the time goes.
+fn stages(c: &mut Criterion) {
+    use inflink::vision::{Clahe, Tracer, binarize, histogram, otsu_threshold};
+    let (frames, _) = frames("stereo-led.mcap", 1, None);
+    let eye = &frames[0].0;
+    let mut clahe = Clahe::new(40.0, 8, 8);
+    let mut out = Vec::new();
+    c.bench_function("stage: CLAHE, one eye", |b| {
+        b.iter(|| clahe.apply(black_box(eye), 640, 240, &mut out))
+    });
+    let mut bin = Vec::new();
+    c.bench_function("stage: Otsu + binarise, one eye", |b| {
+        b.iter(|| {
+            let t = otsu_threshold(&histogram(black_box(&out)));
+            binarize(&out, t, &mut bin);
+        })
+    });
+    let mut tracer = Tracer::new();
+    c.bench_function("stage: label + trace, one eye", |b| {
+        b.iter(|| black_box(tracer.trace(&bin, 640, 240).len()))
+    });
+}
+
+criterion_group!(benches, stereo, stages);
+criterion_main!(benches);
