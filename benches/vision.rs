@@ -11,12 +11,11 @@ use inflink::vision::{Binarisation, EyeProcessor};
 use std::hint::black_box;
 use std::path::Path;
 
+/// Left and right eye images of one frame.
+type Stereo = (Vec<u8>, Vec<u8>);
+
 /// The left and right eyes of the first `n` frames of a bundled recording, and its processors.
-fn frames(
-    name: &str,
-    n: usize,
-    clahe: Option<f64>,
-) -> (Vec<(Vec<u8>, Vec<u8>)>, Vec<EyeProcessor>) {
+fn frames(name: &str, n: usize, clahe: Option<f64>) -> (Vec<Stereo>, Vec<EyeProcessor>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("recordings")
         .join(name);
