@@ -25,3 +25,6 @@ mod vision_peer;
 
 /// Marker identification on the bundled recordings against their truth.
 mod vision_recordings;
+
+/// The vision path allocates nothing per frame (installs a counting global allocator).
+mod alloc_free;

@@ -38,7 +38,7 @@ fn mismatches(name: &str, clahe: Option<f64>) -> (usize, Vec<String>) {
                     &mut rr,
                 )
                 .unwrap();
-                found = vec![eyes[0].process(&l), eyes[1].process(&rr)];
+                found = vec![eyes[0].process(&l).clone(), eyes[1].process(&rr).clone()];
             }
             Item::Truth(t) => {
                 for (e, vis) in t.visibility.iter().enumerate() {

@@ -235,7 +235,7 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
                 clahe_clip: a.clahe,
             },
         );
-        let markers = p.process(&eye.pixels);
+        let markers = p.process(&eye.pixels).clone();
         let markers = eye.calibration.as_ref().map(|_| markers);
         let t = p.tracer();
         let light = t.foreground().components().len();

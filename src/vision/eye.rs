@@ -1,7 +1,7 @@
 //! One eye image in, identified markers out: optional CLAHE, Otsu, tracing, identification.
 
 use super::clahe::Clahe;
-use super::markers::{EyeMarkers, RingModel, identify};
+use super::markers::{EyeMarkers, Identifier, RingModel};
 use super::otsu::{binarize, histogram, otsu_threshold};
 use super::trace::Tracer;
 use crate::camera::EyeCalibration;
@@ -24,12 +24,21 @@ pub struct EyeProcessor {
     binary: Vec<u8>,
     threshold: u8,
     tracer: Tracer,
+    identifier: Identifier,
     model: RingModel,
 }
 
 impl EyeProcessor {
     /// A processor for images from `eye` of a link with geometry `g`.
     pub fn new(eye: &EyeCalibration, g: &LinkGeometry, b: Binarisation) -> Self {
+        let (w, h) = (eye.width as usize, eye.height as usize);
+        // Room for far more structure than a frame of the link has (a few hundred boundaries,
+        // tens of thousands of boundary points), so that frame after frame allocates nothing.
+        let boundaries = (w * h / 64).max(256);
+        let mut tracer = Tracer::new();
+        tracer.reserve(w, h, boundaries, w * h / 2);
+        let mut identifier = Identifier::new();
+        identifier.reserve(boundaries, g.rings.len());
         Self {
             width: eye.width as usize,
             height: eye.height as usize,
@@ -37,7 +46,8 @@ impl EyeProcessor {
             equalised: Vec::new(),
             binary: Vec::new(),
             threshold: 0,
-            tracer: Tracer::new(),
+            tracer,
+            identifier,
             model: RingModel::new(eye, g),
         }
     }
@@ -46,7 +56,7 @@ impl EyeProcessor {
     ///
     /// # Panics
     /// If `pixels` is not `width * height` bytes.
-    pub fn process(&mut self, pixels: &[u8]) -> EyeMarkers {
+    pub fn process(&mut self, pixels: &[u8]) -> &EyeMarkers {
         assert_eq!(pixels.len(), self.width * self.height, "eye image size");
         let src = match &mut self.clahe {
             Some(c) => {
@@ -58,7 +68,7 @@ impl EyeProcessor {
         self.threshold = otsu_threshold(&histogram(src));
         binarize(src, self.threshold, &mut self.binary);
         self.tracer.trace(&self.binary, self.width, self.height);
-        identify(&self.tracer, &self.model)
+        self.identifier.identify(&self.tracer, &self.model)
     }
 
     /// The binary image of the last frame (1 = light).

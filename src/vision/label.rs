@@ -74,6 +74,18 @@ impl Labeller {
         Self::default()
     }
 
+    /// Reserves room for images of `pixels` pixels with up to `runs` runs and `components`
+    /// components, so that labelling such images never allocates.
+    pub fn reserve(&mut self, pixels: usize, runs: usize, components: usize) {
+        self.labels.reserve(pixels);
+        self.runs.reserve(runs);
+        self.parent.reserve(runs);
+        self.remap.reserve(runs);
+        self.row_start.reserve(pixels.isqrt() * 4);
+        self.acc.reserve(components);
+        self.components.reserve(components);
+    }
+
     /// Labels the pixels of `image` equal to `value` (so `1` labels a binary image's
     /// foreground and `0` its complement) and returns the components in label order.
     ///

@@ -97,7 +97,7 @@ pub struct CapObservation {
 }
 
 /// Everything identified in one eye image.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct EyeMarkers {
     /// Ring 1 first.
     pub rings: Vec<RingObservation>,
@@ -172,194 +172,226 @@ impl RingModel {
     }
 }
 
-/// Identifies rings and cap markers from a traced binary image (foreground = light wall).
-pub fn identify(tracer: &Tracer, model: &RingModel) -> EyeMarkers {
-    let boundaries = tracer.boundaries();
-    let fg = tracer.foreground().components();
-    let bg = tracer.background().components();
-    let area_of = |b: &Boundary| -> f64 {
-        let pts: Vec<(f64, f64)> = tracer
-            .points(b)
-            .iter()
-            .map(|&(x, y)| (f64::from(x), f64::from(y)))
-            .collect();
-        Moments::of_polygon(&pts).m00
-    };
-    let poly = |b: &Boundary| -> Option<Features> {
-        let pts: Vec<(f64, f64)> = tracer
-            .points(b)
-            .iter()
-            .map(|&(x, y)| (f64::from(x), f64::from(y)))
-            .collect();
-        Features::of(&Moments::of_polygon(&pts))
-    };
-    // Children of each hole boundary: the outer boundaries of light components inside it.
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); boundaries.len()];
-    for (i, b) in boundaries.iter().enumerate() {
-        if b.kind == BoundaryKind::Outer {
-            if let Some(p) = b.parent {
-                children[p].push(i);
+/// Identifies rings and cap markers, keeping its scratch space (and its answer) between
+/// frames so that identifying frame after frame allocates nothing once the buffers have grown.
+#[derive(Debug, Default, Clone)]
+pub struct Identifier {
+    enclosed: Vec<f64>,
+    best_child: Vec<usize>,
+    child_count: Vec<u32>,
+    chain: Vec<(usize, usize)>,
+    measured: Vec<f64>,
+    candidates: Vec<(f64, CapObservation)>,
+    out: EyeMarkers,
+}
+
+impl Identifier {
+    /// An identifier with no buffers yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Reserves room for images with up to `boundaries` boundaries.
+    pub fn reserve(&mut self, boundaries: usize, rings: usize) {
+        self.enclosed.reserve(boundaries);
+        self.best_child.reserve(boundaries);
+        self.child_count.reserve(boundaries);
+        self.chain.reserve(boundaries);
+        self.measured.reserve(boundaries);
+        self.candidates.reserve(boundaries);
+        self.out.rings.reserve(rings);
+        self.out.cap.reserve(2);
+    }
+
+    /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
+    pub fn identify(&mut self, tracer: &Tracer, model: &RingModel) -> &EyeMarkers {
+        let boundaries = tracer.boundaries();
+        let fg = tracer.foreground().components();
+        let bg = tracer.background().components();
+        let poly = |b: &Boundary| Features::of(&Moments::of_pixel_polygon(tracer.points(b)));
+        let big = |c: &Component| c.area() >= MIN_REGION;
+        let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
+        // Area each boundary encloses: what a light region holds, including everything inside.
+        self.enclosed.clear();
+        self.enclosed.extend(
+            boundaries
+                .iter()
+                .map(|b| Moments::of_pixel_polygon(tracer.points(b)).m00),
+        );
+        let enclosed = &self.enclosed;
+        // For each hole: how many light regions sit in it, and the one enclosing the most.
+        self.best_child.clear();
+        self.best_child.resize(boundaries.len(), usize::MAX);
+        self.child_count.clear();
+        self.child_count.resize(boundaries.len(), 0);
+        for (i, b) in boundaries.iter().enumerate() {
+            if let (BoundaryKind::Outer, Some(p)) = (b.kind, b.parent) {
+                self.child_count[p] += 1;
+                let best = self.best_child[p];
+                if light_area(i) >= MIN_REGION
+                    && (best == usize::MAX || enclosed[i] > enclosed[best])
+                {
+                    self.best_child[p] = i;
+                }
             }
         }
-    }
-    let big = |c: &Component| c.area() >= MIN_REGION;
-    // Area each boundary encloses: what a light region holds, including everything inside it.
-    let enclosed: Vec<f64> = boundaries.iter().map(area_of).collect();
-    let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
-    // The light region where the chain starts: the largest top-level light component.
-    let start = boundaries
-        .iter()
-        .enumerate()
-        .filter(|(_, b)| b.kind == BoundaryKind::Outer && b.parent.is_none())
-        .max_by_key(|(i, _)| light_area(*i))
-        .map(|(i, _)| i);
-    // Walk inwards: (hole boundary, outer boundary of the light inside it). Into the hole, and
-    // then the light region, that encloses the most: a broken gap (a C-shaped light region left
-    // by a dent or an occlusion) encloses little, the next ring's gap the whole rest of the view.
-    let mut chain: Vec<(usize, usize)> = Vec::new();
-    let mut innermost = start;
-    while let Some(light) = innermost {
-        let comp = boundaries[light].component;
-        let next = boundaries
+        // The light region where the chain starts: the largest top-level light component.
+        let start = boundaries
             .iter()
             .enumerate()
-            .filter(|(_, b)| b.kind == BoundaryKind::Hole && b.component == comp)
-            .filter_map(|(h, _)| {
-                let main = children[h]
-                    .iter()
-                    .copied()
-                    .filter(|&c| light_area(c) >= MIN_REGION)
-                    .max_by(|&a, &b| enclosed[a].total_cmp(&enclosed[b]))?;
-                Some((h, main, enclosed[main]))
-            })
-            .max_by(|a, b| a.2.total_cmp(&b.2));
-        match next {
-            Some((h, main, _)) => {
-                chain.push((h, main));
-                innermost = Some(main);
+            .filter(|(_, b)| b.kind == BoundaryKind::Outer && b.parent.is_none())
+            .max_by_key(|(i, _)| light_area(*i))
+            .map(|(i, _)| i);
+        // Walk inwards: (hole boundary, outer boundary of the light inside it). Into the hole,
+        // and then the light region, that encloses the most: a broken gap (a C-shaped light
+        // region left by a dent or an occlusion) encloses little, the next ring's gap the rest.
+        self.chain.clear();
+        let mut innermost = start;
+        while let Some(light) = innermost {
+            let comp = boundaries[light].component;
+            let next = boundaries
+                .iter()
+                .enumerate()
+                .filter(|(h, b)| {
+                    b.kind == BoundaryKind::Hole
+                        && b.component == comp
+                        && self.best_child[*h] != usize::MAX
+                })
+                .map(|(h, _)| (h, self.best_child[h]))
+                .max_by(|a, b| enclosed[a.1].total_cmp(&enclosed[b.1]));
+            match next {
+                Some((h, main)) => {
+                    self.chain.push((h, main));
+                    innermost = Some(main);
+                }
+                None => break,
             }
-            None => break,
         }
-    }
-    let n = model.radii.len();
-    let mut rings: Vec<RingObservation> = (1..=n)
-        .map(|ring| RingObservation {
+        let n = model.radii.len();
+        let rings = &mut self.out.rings;
+        rings.clear();
+        rings.extend((1..=n).map(|ring| RingObservation {
             ring,
             found: Found::Hidden,
             blob: None,
             outer_edge: None,
             inner_edge: None,
             gap: None,
-        })
-        .collect();
-    // Number the chain: the offset whose predicted sizes fit the measured ones best.
-    let measured: Vec<f64> = chain
-        .iter()
-        .map(|&(h, _)| (area_of(&boundaries[h]) / std::f64::consts::PI).sqrt())
-        .collect();
-    let offset = (0..=n.saturating_sub(measured.len()))
-        .min_by(|&a, &b| {
-            // Truncated squares: junk at the inner end (merged far rings) cannot pull the
-            // numbering of the rings that do fit.
-            let cost = |o: usize| -> f64 {
-                measured
-                    .iter()
-                    .zip(&model.radii[o..])
-                    .map(|(m, p)| {
-                        (m.max(0.5).ln() - p.max(0.5).ln())
-                            .powi(2)
-                            .min(SIZE_TOLERANCE * SIZE_TOLERANCE)
-                    })
-                    .sum()
+        }));
+        // Number the chain: the offset whose predicted sizes fit the measured ones best.
+        self.measured.clear();
+        self.measured.extend(
+            self.chain
+                .iter()
+                .map(|&(h, _)| (enclosed[h] / std::f64::consts::PI).sqrt()),
+        );
+        let measured = &self.measured;
+        let offset = (0..=n.saturating_sub(measured.len()))
+            .min_by(|&a, &b| {
+                // Truncated squares: junk at the inner end (merged far rings) cannot pull the
+                // numbering of the rings that do fit.
+                let cost = |o: usize| -> f64 {
+                    measured
+                        .iter()
+                        .zip(&model.radii[o..])
+                        .map(|(m, p)| {
+                            (m.max(0.5).ln() - p.max(0.5).ln())
+                                .powi(2)
+                                .min(SIZE_TOLERANCE * SIZE_TOLERANCE)
+                        })
+                        .sum()
+                };
+                cost(a).total_cmp(&cost(b))
+            })
+            .unwrap_or(0);
+        // Walk the chain from the aligned start. Where a contact's bulge or an occlusion merges
+        // a ring with its neighbour, that element fits no ring and is skipped, and the walk
+        // re-anchors on the next element that fits one of the next few rings.
+        let err = |m: f64, j: usize| (m.max(0.5).ln() - model.radii[j].max(0.5).ln()).abs();
+        let mut expected = offset;
+        for (k, &(h, inner)) in self.chain.iter().enumerate() {
+            let Some(j) = (expected..(expected + 4).min(n))
+                .min_by(|&a, &b| err(measured[k], a).total_cmp(&err(measured[k], b)))
+            else {
+                break;
             };
-            cost(a).total_cmp(&cost(b))
-        })
-        .unwrap_or(0);
-    // Walk the chain from the aligned start. Where a contact's bulge or an occlusion merges
-    // a ring with its neighbour, that element fits no ring and is skipped, and the walk
-    // re-anchors on the next element that fits one of the next few rings.
-    let err = |m: f64, j: usize| (m.max(0.5).ln() - model.radii[j].max(0.5).ln()).abs();
-    let mut expected = offset;
-    for (k, &(h, inner)) in chain.iter().enumerate() {
-        let Some(j) = (expected..(expected + 4).min(n))
-            .min_by(|&a, &b| err(measured[k], a).total_cmp(&err(measured[k], b)))
-        else {
-            break;
-        };
-        if err(measured[k], j) > SIZE_TOLERANCE {
-            continue;
+            if err(measured[k], j) > SIZE_TOLERANCE {
+                continue;
+            }
+            expected = j + 1;
+            let hb = &boundaries[h];
+            let dark = hb.hole.map(|l| &bg[l as usize - 1]);
+            let gap = &fg[boundaries[inner].component as usize - 1];
+            rings[j] = RingObservation {
+                ring: j + 1,
+                found: Found::Visible,
+                blob: dark.and_then(|d| Features::of(&d.moments)),
+                outer_edge: poly(hb),
+                inner_edge: poly(&boundaries[inner]),
+                gap: big(gap).then(|| Features::of(&gap.moments)).flatten(),
+            };
         }
-        expected = j + 1;
-        let hb = &boundaries[h];
-        let dark = hb.hole.map(|l| &bg[l as usize - 1]);
-        let gap = &fg[boundaries[inner].component as usize - 1];
-        rings[j] = RingObservation {
-            ring: j + 1,
-            found: Found::Visible,
-            blob: dark.and_then(|d| Features::of(&d.moments)),
-            outer_edge: poly(hb),
-            inner_edge: poly(&boundaries[inner]),
-            gap: big(gap).then(|| Features::of(&gap.moments)).flatten(),
-        };
-    }
-    // The ring just outside the chain, when it is cut by the border: the dark region the
-    // starting light region sits in touches the edge, so only its inner edge is a boundary.
-    if offset > 0 {
-        if let Some(s) = start {
-            let ring = &mut rings[offset - 1];
-            ring.found = Found::Partial;
-            ring.inner_edge = poly(&boundaries[s]);
-            let g = &fg[boundaries[s].component as usize - 1];
-            ring.gap = Features::of(&g.moments);
+        // The ring just outside the chain, when it is cut by the border: the dark region the
+        // starting light region sits in touches the edge, so only its inner edge is a boundary.
+        if offset > 0 {
+            if let Some(s) = start {
+                let ring = &mut rings[offset - 1];
+                ring.found = Found::Partial;
+                ring.inner_edge = poly(&boundaries[s]);
+                let g = &fg[boundaries[s].component as usize - 1];
+                ring.gap = Features::of(&g.moments);
+            }
         }
-    }
-    // Cap markers: dark holes holding no light, of about the marker's size and not elongated
-    // (a broken far ring leaves arcs), closest to where the markers sit at rest.
-    let mut candidates: Vec<(f64, CapObservation)> = Vec::new();
-    for (h, b) in boundaries.iter().enumerate() {
-        if b.kind != BoundaryKind::Hole || !children[h].is_empty() {
-            continue;
-        }
-        let Some(dark) = b.hole.map(|l| &bg[l as usize - 1]) else {
-            continue;
-        };
-        let Some(blob) = Features::of(&dark.moments) else {
-            continue;
-        };
-        let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
-        if !big(dark) || size > 1.4 || blob.i1 > 16.0 * blob.i2.max(1e-9) {
-            continue;
-        }
-        let near = model
-            .marker_px
-            .iter()
-            .map(|p| (p.0 - blob.centroid_px.0).hypot(p.1 - blob.centroid_px.1))
-            .fold(f64::INFINITY, f64::min);
-        candidates.push((
-            size + near / 50.0,
-            CapObservation {
+        // Cap markers: dark holes holding no light, of about the marker's size and not
+        // elongated (a broken far ring leaves arcs), closest to where the markers sit at rest.
+        self.candidates.clear();
+        for (h, b) in boundaries.iter().enumerate() {
+            if b.kind != BoundaryKind::Hole || self.child_count[h] > 0 {
+                continue;
+            }
+            let Some(dark) = b.hole.map(|l| &bg[l as usize - 1]) else {
+                continue;
+            };
+            let Some(blob) = Features::of(&dark.moments) else {
+                continue;
+            };
+            let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
+            if !big(dark) || size > 1.4 || blob.i1 > 16.0 * blob.i2.max(1e-9) {
+                continue;
+            }
+            let near = model
+                .marker_px
+                .iter()
+                .map(|p| (p.0 - blob.centroid_px.0).hypot(p.1 - blob.centroid_px.1))
+                .fold(f64::INFINITY, f64::min);
+            let obs = CapObservation {
                 marker: 0,
                 found: Found::Visible,
                 blob: Some(blob),
                 edge: poly(b),
-            },
-        ));
+            };
+            self.candidates.push((size + near / 50.0, obs));
+        }
+        // In-place sorts: no allocation.
+        self.candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        self.candidates.truncate(model.cap_markers);
+        let x = |o: &CapObservation| o.blob.map_or(0.0, |f| f.centroid_px.0);
+        self.candidates
+            .sort_unstable_by(|a, b| x(&a.1).total_cmp(&x(&b.1)));
+        let cap = &mut self.out.cap;
+        cap.clear();
+        cap.extend(self.candidates.iter().map(|(_, o)| *o));
+        while cap.len() < model.cap_markers {
+            cap.push(CapObservation {
+                marker: 0,
+                found: Found::Hidden,
+                blob: None,
+                edge: None,
+            });
+        }
+        for (i, c) in cap.iter_mut().enumerate() {
+            c.marker = i + 1;
+        }
+        &self.out
     }
-    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
-    candidates.truncate(model.cap_markers);
-    let x = |o: &CapObservation| o.blob.map_or(0.0, |f| f.centroid_px.0);
-    candidates.sort_by(|a, b| x(&a.1).total_cmp(&x(&b.1)));
-    let mut cap: Vec<CapObservation> = candidates.into_iter().map(|(_, o)| o).collect();
-    while cap.len() < model.cap_markers {
-        cap.push(CapObservation {
-            marker: 0,
-            found: Found::Hidden,
-            blob: None,
-            edge: None,
-        });
-    }
-    for (i, c) in cap.iter_mut().enumerate() {
-        c.marker = i + 1;
-    }
-    EyeMarkers { rings, cap }
 }

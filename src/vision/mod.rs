@@ -22,7 +22,7 @@ pub use eye::{Binarisation, EyeProcessor};
 pub use gray::rgb_to_gray;
 pub use label::{Component, Connectivity, Labeller};
 pub use markers::{
-    CapObservation, EyeMarkers, Features, Found, RingModel, RingObservation, identify,
+    CapObservation, EyeMarkers, Features, Found, Identifier, RingModel, RingObservation,
 };
 pub use moments::{Moments, Principal};
 pub use otsu::{binarize, histogram, otsu_threshold};

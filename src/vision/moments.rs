@@ -49,13 +49,21 @@ impl Moments {
     /// Moments of the polygon through `points` (closed implicitly), by Green's theorem exactly
     /// as OpenCV's contour moments: positive area whichever way the polygon runs.
     pub fn of_polygon(points: &[(f64, f64)]) -> Self {
-        let n = points.len();
-        if n == 0 {
+        Self::of_path(points.iter().copied())
+    }
+
+    /// [`Moments::of_polygon`] of a traced boundary's pixel centres, without a copy.
+    pub fn of_pixel_polygon(points: &[(u32, u32)]) -> Self {
+        Self::of_path(points.iter().map(|&(x, y)| (f64::from(x), f64::from(y))))
+    }
+
+    fn of_path(points: impl ExactSizeIterator<Item = (f64, f64)> + Clone) -> Self {
+        let Some(last) = points.clone().last() else {
             return Self::default();
-        }
+        };
         let (mut a00, mut a10, mut a01, mut a20, mut a11, mut a02) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let (mut xp, mut yp) = points[n - 1];
-        for &(x, y) in points {
+        let (mut xp, mut yp) = last;
+        for (x, y) in points {
             let dxy = xp * y - x * yp;
             a00 += dxy;
             a10 += dxy * (xp + x);

@@ -78,6 +78,20 @@ impl Tracer {
         Self::default()
     }
 
+    /// Reserves room for `width x height` images with up to `boundaries` boundaries of
+    /// `points` points in all, so that tracing such images never allocates.
+    pub fn reserve(&mut self, width: usize, height: usize, boundaries: usize, points: usize) {
+        let pixels = width * height;
+        // A run starts at most every other pixel; components and holes are fewer than boundaries.
+        self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
+        self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
+        self.points.reserve(points);
+        self.boundaries.reserve(boundaries);
+        self.holes.reserve(boundaries);
+        self.hole_boundary.reserve(boundaries + 1);
+        self.outer_of.reserve(boundaries);
+    }
+
     /// Traces every boundary of `bin` (1 = foreground): for each component in label order its
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
     ///
