@@ -1,12 +1,9 @@
 //! The vision path allocates nothing per frame once its buffers have grown (a counting global
 //! allocator, counting only on the measuring thread).
 
-use inflink::frame::split_stereo;
-use inflink::recording::{Item, RecordingReader};
 use inflink::vision::{Binarisation, EyeProcessor, Found};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::path::Path;
 
 struct Counting;
 
@@ -59,34 +56,6 @@ fn allocations(f: impl FnOnce()) -> usize {
     COUNT.with(|c| c.get())
 }
 
-/// Left and right eye images of one frame.
-type Stereo = (Vec<u8>, Vec<u8>);
-
-fn eyes(name: &str) -> (Vec<Stereo>, RecordingReader) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("recordings")
-        .join(name);
-    let mut r = RecordingReader::open(path).unwrap();
-    let h = r.header();
-    let mut out = Vec::new();
-    while let Some(item) = r.next_item().unwrap() {
-        if let Item::Frame(f) = item {
-            let (mut l, mut rr) = (Vec::new(), Vec::new());
-            split_stereo(
-                &f.bytes,
-                h.device.layout,
-                h.device.width,
-                h.device.height,
-                &mut l,
-                &mut rr,
-            )
-            .unwrap();
-            out.push((l, rr));
-        }
-    }
-    (out, r)
-}
-
 #[test]
 fn no_allocation_per_frame_after_the_first() {
     for (name, clahe) in [
@@ -94,8 +63,7 @@ fn no_allocation_per_frame_after_the_first() {
         ("stereo-led.mcap", Some(40.0)),
         ("stereo-contact.mcap", None),
     ] {
-        let (frames, r) = eyes(name);
-        let h = r.header();
+        let (h, frames) = crate::util::stereo_frames(name);
         let (cal, g) = (h.calibration.unwrap(), h.geometry.unwrap());
         let mut p: Vec<EyeProcessor> = cal
             .eyes

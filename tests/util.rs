@@ -157,3 +157,33 @@ pub fn dark_centroid(
     }
     (mu / m, mv / m)
 }
+
+/// Left and right eye images of one frame.
+pub type Stereo = (Vec<u8>, Vec<u8>);
+
+/// The header and every frame's eyes of a bundled stereo recording.
+pub fn stereo_frames(name: &str) -> (inflink::recording::RecordingHeader, Vec<Stereo>) {
+    use inflink::recording::{Item, RecordingReader};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name);
+    let mut r = RecordingReader::open(path).unwrap();
+    let h = r.header();
+    let mut out = Vec::new();
+    while let Some(item) = r.next_item().unwrap() {
+        if let Item::Frame(f) = item {
+            let (mut l, mut rr) = (Vec::new(), Vec::new());
+            inflink::frame::split_stereo(
+                &f.bytes,
+                h.device.layout,
+                h.device.width,
+                h.device.height,
+                &mut l,
+                &mut rr,
+            )
+            .unwrap();
+            out.push((l, rr));
+        }
+    }
+    (h, out)
+}

@@ -21,6 +21,17 @@ fn gray(name: &str) -> (Vec<u8>, usize, usize) {
     (img.into_raw(), w as usize, h as usize)
 }
 
+/// The `*.regions.json` fixtures, sorted.
+fn region_files() -> Vec<String> {
+    let mut files: Vec<_> = std::fs::read_dir(dir())
+        .unwrap()
+        .filter_map(|e| e.unwrap().file_name().into_string().ok())
+        .filter(|n| n.ends_with(".regions.json"))
+        .collect();
+    files.sort();
+    files
+}
+
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * (1.0 + a.abs().max(b.abs()))
 }
@@ -153,12 +164,7 @@ fn check_components(got: &[Component], want: &Value, what: &str) {
 
 #[test]
 fn components_and_moments_match_opencv_and_scikit_image() {
-    let mut files: Vec<_> = std::fs::read_dir(dir())
-        .unwrap()
-        .filter_map(|e| e.unwrap().file_name().into_string().ok())
-        .filter(|n| n.ends_with(".regions.json"))
-        .collect();
-    files.sort();
+    let files = region_files();
     assert!(files.len() >= 5, "{files:?}");
     let mut labeller = Labeller::new();
     for name in files {
@@ -225,12 +231,7 @@ fn same_cycle(a: &[(u32, u32)], b: &[(u32, u32)]) -> bool {
 #[test]
 fn boundaries_match_opencv_contours_and_their_moments() {
     use inflink::vision::{BoundaryKind, Moments, Tracer};
-    let mut files: Vec<_> = std::fs::read_dir(dir())
-        .unwrap()
-        .filter_map(|e| e.unwrap().file_name().into_string().ok())
-        .filter(|n| n.ends_with(".regions.json"))
-        .collect();
-    files.sort();
+    let files = region_files();
     let mut tracer = Tracer::new();
     let mut matched = 0;
     for name in files {
