@@ -122,3 +122,29 @@ fn contacts_never_cause_a_guess_and_rarely_a_miss() {
         problems.len()
     );
 }
+
+#[test]
+fn noise_specks_change_nothing_that_was_found() {
+    use rand::{Rng, SeedableRng};
+    let (h, frames) = crate::util::stereo_frames("stereo-bend.mcap");
+    let (cal, g) = (h.calibration.unwrap(), h.geometry.unwrap());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for (k, (left, _)) in frames.iter().enumerate().step_by(5) {
+        let mut p = EyeProcessor::new(&cal.eyes[0], &g, Binarisation { clahe_clip: None });
+        let clean = p.process(left).clone();
+        // Salt and pepper: 300 isolated black or white pixels anywhere.
+        let mut noisy = left.clone();
+        for _ in 0..300 {
+            let i = rng.random_range(0..noisy.len());
+            noisy[i] = if rng.random_bool(0.5) { 0 } else { 255 };
+        }
+        let specked = p.process(&noisy).clone();
+        for (a, b) in clean.rings.iter().zip(&specked.rings) {
+            assert_eq!(a.found, b.found, "frame {k} ring {}", a.ring);
+        }
+        let found = |m: &inflink::vision::EyeMarkers| {
+            m.cap.iter().filter(|c| c.found == Found::Visible).count()
+        };
+        assert_eq!(found(&clean), found(&specked), "frame {k} cap markers");
+    }
+}
