@@ -112,15 +112,13 @@ impl Labeller {
             self.row_start.push(self.runs.len());
             let mut j = above.start;
             let mut x = 0;
-            while x < width {
-                if row[x] != value {
-                    x += 1;
-                    continue;
+            loop {
+                x = find_byte(row, x, value, true);
+                if x >= width {
+                    break;
                 }
                 let x0 = x;
-                while x < width && row[x] == value {
-                    x += 1;
-                }
+                x = find_byte(row, x, value, false);
                 let x1 = x - 1;
                 let label = self.parent.len() as u32;
                 self.parent.push(label);
@@ -202,6 +200,34 @@ impl Labeller {
     }
 }
 
+/// The first index from `from` where `row[i] == value` (`equal`) or `row[i] != value`
+/// (`!equal`), or `row.len()`. Eight bytes at a time: runs on the link's images are long.
+#[inline]
+fn find_byte(row: &[u8], from: usize, value: u8, equal: bool) -> usize {
+    const LO: u64 = 0x0101_0101_0101_0101;
+    const HI: u64 = 0x8080_8080_8080_8080;
+    let pattern = LO * u64::from(value);
+    let mut i = from;
+    while i + 8 <= row.len() {
+        let diff = u64::from_le_bytes(row[i..i + 8].try_into().expect("8 bytes")) ^ pattern;
+        // Bytes equal to `value` are the zero bytes of `diff`; the lowest flagged byte of the
+        // classic zero-byte test is exact.
+        let hits = if equal {
+            diff.wrapping_sub(LO) & !diff & HI
+        } else {
+            diff
+        };
+        if hits != 0 {
+            return i + (hits.trailing_zeros() / 8) as usize;
+        }
+        i += 8;
+    }
+    while i < row.len() && (row[i] == value) != equal {
+        i += 1;
+    }
+    i
+}
+
 /// A horizontal run of pixels with a provisional label.
 #[derive(Debug, Clone, Copy)]
 struct Run {
@@ -269,6 +295,27 @@ mod tests {
         // The complement: the gap columns and the corner hole.
         let bg = l.label(&im, w, h, 0, Connectivity::Eight);
         assert_eq!(bg.iter().map(|c| c.area()).sum::<u64>(), 15 - 9);
+    }
+
+    #[test]
+    fn byte_search_agrees_with_a_plain_scan() {
+        let row: Vec<u8> = (0..200u32)
+            .map(|i| [0u8, 1, 1, 0, 0, 0, 1, 7, 255, 1][(i * 7 % 10) as usize])
+            .collect();
+        for v in [0u8, 1, 7, 255, 3] {
+            for from in 0..row.len() + 1 {
+                for equal in [true, false] {
+                    let want = (from..row.len())
+                        .find(|&i| (row[i] == v) == equal)
+                        .unwrap_or(row.len());
+                    assert_eq!(
+                        find_byte(&row, from, v, equal),
+                        want,
+                        "v {v} from {from} equal {equal}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
