@@ -13,7 +13,7 @@
 
 use super::label::Component;
 use super::moments::Moments;
-use super::trace::{Boundary, BoundaryKind, Tracer};
+use super::trace::{BoundaryKind, Tracer};
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
 use serde::Serialize;
@@ -176,7 +176,7 @@ impl RingModel {
 /// frames so that identifying frame after frame allocates nothing once the buffers have grown.
 #[derive(Debug, Default, Clone)]
 pub struct Identifier {
-    enclosed: Vec<f64>,
+    shapes: Vec<Moments>,
     best_child: Vec<usize>,
     child_count: Vec<u32>,
     chain: Vec<(usize, usize)>,
@@ -193,7 +193,7 @@ impl Identifier {
 
     /// Reserves room for images with up to `boundaries` boundaries.
     pub fn reserve(&mut self, boundaries: usize, rings: usize) {
-        self.enclosed.reserve(boundaries);
+        self.shapes.reserve(boundaries);
         self.best_child.reserve(boundaries);
         self.child_count.reserve(boundaries);
         self.chain.reserve(boundaries);
@@ -208,17 +208,20 @@ impl Identifier {
         let boundaries = tracer.boundaries();
         let fg = tracer.foreground().components();
         let bg = tracer.background().components();
-        let poly = |b: &Boundary| Features::of(&Moments::of_pixel_polygon(tracer.points(b)));
+        // Each boundary's polygon moments, once: its enclosed area steers the chain, and the
+        // identified ones become features.
+        self.shapes.clear();
+        self.shapes.extend(
+            boundaries
+                .iter()
+                .map(|b| Moments::of_pixel_polygon(tracer.points(b))),
+        );
+        let shapes = &self.shapes;
+        let poly = |i: usize| Features::of(&shapes[i]);
         let big = |c: &Component| c.area() >= MIN_REGION;
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
         // Area each boundary encloses: what a light region holds, including everything inside.
-        self.enclosed.clear();
-        self.enclosed.extend(
-            boundaries
-                .iter()
-                .map(|b| Moments::of_pixel_polygon(tracer.points(b)).m00),
-        );
-        let enclosed = &self.enclosed;
+        let enclosed = |i: usize| shapes[i].m00;
         // For each hole: how many light regions sit in it, and the one enclosing the most.
         self.best_child.clear();
         self.best_child.resize(boundaries.len(), usize::MAX);
@@ -229,7 +232,7 @@ impl Identifier {
                 self.child_count[p] += 1;
                 let best = self.best_child[p];
                 if light_area(i) >= MIN_REGION
-                    && (best == usize::MAX || enclosed[i] > enclosed[best])
+                    && (best == usize::MAX || enclosed(i) > enclosed(best))
                 {
                     self.best_child[p] = i;
                 }
@@ -258,7 +261,7 @@ impl Identifier {
                         && self.best_child[*h] != usize::MAX
                 })
                 .map(|(h, _)| (h, self.best_child[h]))
-                .max_by(|a, b| enclosed[a.1].total_cmp(&enclosed[b.1]));
+                .max_by(|a, b| enclosed(a.1).total_cmp(&enclosed(b.1)));
             match next {
                 Some((h, main)) => {
                     self.chain.push((h, main));
@@ -283,7 +286,7 @@ impl Identifier {
         self.measured.extend(
             self.chain
                 .iter()
-                .map(|&(h, _)| (enclosed[h] / std::f64::consts::PI).sqrt()),
+                .map(|&(h, _)| (enclosed(h) / std::f64::consts::PI).sqrt()),
         );
         let measured = &self.measured;
         let offset = (0..=n.saturating_sub(measured.len()))
@@ -326,8 +329,8 @@ impl Identifier {
                 ring: j + 1,
                 found: Found::Visible,
                 blob: dark.and_then(|d| Features::of(&d.moments)),
-                outer_edge: poly(hb),
-                inner_edge: poly(&boundaries[inner]),
+                outer_edge: poly(h),
+                inner_edge: poly(inner),
                 gap: big(gap).then(|| Features::of(&gap.moments)).flatten(),
             };
         }
@@ -337,7 +340,7 @@ impl Identifier {
             if let Some(s) = start {
                 let ring = &mut rings[offset - 1];
                 ring.found = Found::Partial;
-                ring.inner_edge = poly(&boundaries[s]);
+                ring.inner_edge = poly(s);
                 let g = &fg[boundaries[s].component as usize - 1];
                 ring.gap = Features::of(&g.moments);
             }
@@ -368,7 +371,7 @@ impl Identifier {
                 marker: 0,
                 found: Found::Visible,
                 blob: Some(blob),
-                edge: poly(b),
+                edge: poly(h),
             };
             self.candidates.push((size + near / 50.0, obs));
         }
