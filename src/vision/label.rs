@@ -260,16 +260,7 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 mod tests {
     use super::*;
 
-    fn img(rows: &[&str]) -> (Vec<u8>, usize, usize) {
-        let w = rows[0].len();
-        (
-            rows.iter()
-                .flat_map(|r| r.bytes().map(|b| u8::from(b == b'#')))
-                .collect(),
-            w,
-            rows.len(),
-        )
-    }
+    use crate::vision::test_image::img;
 
     #[test]
     fn diagonal_pixels_join_only_with_eight_connectivity() {

@@ -27,3 +27,19 @@ pub use markers::{
 pub use moments::{Moments, Principal};
 pub use otsu::{binarize, histogram, otsu_threshold};
 pub use trace::{Boundary, BoundaryKind, Tracer};
+
+/// Binary test images drawn as text.
+#[cfg(test)]
+mod test_image {
+    /// `#` is foreground (1), anything else background (0); returns pixels, width, height.
+    pub fn img(rows: &[&str]) -> (Vec<u8>, usize, usize) {
+        let w = rows[0].len();
+        (
+            rows.iter()
+                .flat_map(|r| r.bytes().map(|b| u8::from(b == b'#')))
+                .collect(),
+            w,
+            rows.len(),
+        )
+    }
+}

@@ -236,16 +236,7 @@ fn trace_one(
 mod tests {
     use super::*;
 
-    fn img(rows: &[&str]) -> (Vec<u8>, usize, usize) {
-        let w = rows[0].len();
-        (
-            rows.iter()
-                .flat_map(|r| r.bytes().map(|b| u8::from(b == b'#')))
-                .collect(),
-            w,
-            rows.len(),
-        )
-    }
+    use crate::vision::test_image::img;
 
     /// Kind, parent and points of each boundary.
     type Traced = (BoundaryKind, Option<usize>, Vec<(u32, u32)>);
