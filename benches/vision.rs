@@ -70,7 +70,7 @@ fn stereo(c: &mut Criterion) {
 
 /// The stages on one eye, to see where the time goes.
 fn stages(c: &mut Criterion) {
-    use inflink::vision::{Clahe, Tracer, binarize, histogram, otsu_threshold};
+    use inflink::vision::{BinaryImage, Clahe, Tracer, histogram, otsu_threshold};
     let (frames, _) = frames("stereo-led.mcap", 1, None);
     let eye = &frames[0].0;
     let mut clahe = Clahe::new(40.0, 8, 8);
@@ -78,16 +78,16 @@ fn stages(c: &mut Criterion) {
     c.bench_function("stage: CLAHE, one eye", |b| {
         b.iter(|| clahe.apply(black_box(eye), 640, 240, &mut out))
     });
-    let mut bin = Vec::new();
+    let mut bin = BinaryImage::new();
     c.bench_function("stage: Otsu + binarise, one eye", |b| {
         b.iter(|| {
             let t = otsu_threshold(&histogram(black_box(&out)));
-            binarize(&out, t, &mut bin);
+            bin.threshold(&out, 640, 240, t);
         })
     });
     let mut tracer = Tracer::new();
     c.bench_function("stage: label + trace, one eye", |b| {
-        b.iter(|| black_box(tracer.trace(&bin, 640, 240).len()))
+        b.iter(|| black_box(tracer.trace(&bin).len()))
     });
 }
 

@@ -2,7 +2,7 @@
 //! tools/peer/vision_peer.py).
 
 use inflink::vision::{
-    Clahe, Component, Connectivity, Labeller, binarize, histogram, otsu_threshold, rgb_to_gray,
+    BinaryImage, Clahe, Component, Connectivity, Labeller, histogram, otsu_threshold, rgb_to_gray,
 };
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -41,7 +41,7 @@ fn otsu_matches_opencv_and_scikit_image() {
     let spec = json("gray.json");
     let mut checked = 0;
     for im in spec["images"].as_array().unwrap() {
-        let (px, _, _) = gray(im["file"].as_str().unwrap());
+        let (px, w, h) = gray(im["file"].as_str().unwrap());
         let t = otsu_threshold(&histogram(&px));
         assert_eq!(
             i64::from(t),
@@ -55,9 +55,11 @@ fn otsu_matches_opencv_and_scikit_image() {
             "{}",
             im["file"]
         );
-        let mut b = Vec::new();
-        binarize(&px, t, &mut b);
-        let fg = b.iter().filter(|&&v| v == 1).count() as i64;
+        let mut b = BinaryImage::new();
+        b.threshold(&px, w, h, t);
+        let fg = (0..h)
+            .map(|y| b.row(y).iter().filter(|&&v| v == 1).count())
+            .sum::<usize>() as i64;
         assert_eq!(fg, im["foreground"].as_i64().unwrap(), "{}", im["file"]);
         checked += 1;
     }
@@ -238,7 +240,7 @@ fn boundaries_match_opencv_contours_and_their_moments() {
         let spec = json(&name);
         let (px, w, h) = gray(spec["file"].as_str().unwrap());
         let bin: Vec<u8> = px.iter().map(|&v| u8::from(v > 127)).collect();
-        let ours = tracer.trace(&bin, w, h).to_vec();
+        let ours = tracer.trace_mask(&bin, w, h).to_vec();
         let theirs = spec["contours"].as_array().unwrap();
         assert_eq!(ours.len(), theirs.len(), "{name}: boundary count");
         let mut used = vec![false; ours.len()];

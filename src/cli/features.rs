@@ -8,7 +8,7 @@ use inflink::frame::{PixelLayout, split_stereo};
 use inflink::geometry::LinkGeometry;
 use inflink::recording::{Item, RecordingReader};
 use inflink::vision::{
-    Binarisation, BoundaryKind, EyeMarkers, EyeProcessor, Features, Found, rgb_to_gray,
+    Binarisation, BoundaryKind, EyeMarkers, EyeProcessor, Features, Found, MAX_SIDE, rgb_to_gray,
 };
 use std::path::PathBuf;
 
@@ -220,6 +220,14 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
             e.height = eye.height as u32;
             e
         });
+        if eye.width > MAX_SIDE || eye.height > MAX_SIDE {
+            bail!(
+                "{}: a {}x{} image is larger than the {MAX_SIDE} pixels a side that inflink segments",
+                a.input.display(),
+                eye.width,
+                eye.height
+            );
+        }
         if eye.pixels.len() != eye.width * eye.height || eye.width < 2 || eye.height < 2 {
             bail!(
                 "{}: a {}x{} image is too small to segment",

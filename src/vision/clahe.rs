@@ -16,6 +16,12 @@ pub struct Clahe {
     luts: Vec<u8>,
     padded: Vec<u8>,
     columns: Vec<(u32, u32, f32, f32)>,
+    segments: Vec<(usize, usize)>,
+    xa: Vec<f32>,
+    xa1: Vec<f32>,
+    /// One row's entries of the four tiles' tables around each pixel.
+    gathered: [Vec<u8>; 4],
+    hist: Vec<u32>,
 }
 
 impl Clahe {
@@ -36,6 +42,11 @@ impl Clahe {
             luts: Vec::new(),
             padded: Vec::new(),
             columns: Vec::new(),
+            segments: Vec::new(),
+            xa: Vec::new(),
+            xa1: Vec::new(),
+            gathered: Default::default(),
+            hist: Vec::new(),
         }
     }
 
@@ -69,13 +80,31 @@ impl Clahe {
             0
         };
         let lut_scale = 255.0f32 / area as f32;
+        self.hist.clear();
+        self.hist.resize(tx * 2 * 256, 0);
         for j in 0..ty {
-            for i in 0..tx {
-                let mut hist = [0i64; 256];
-                for y in j * th..(j + 1) * th {
-                    for &v in &lut_src[y * lut_w + i * tw..y * lut_w + (i + 1) * tw] {
-                        hist[v as usize] += 1;
+            // One sweep over the band of tile row `j`; even and odd pixels count into separate
+            // histograms, so runs of equal pixels do not wait on each other's increments.
+            self.hist.fill(0);
+            for y in j * th..(j + 1) * th {
+                let row = &lut_src[y * lut_w..y * lut_w + tx * tw];
+                for (seg, h) in row.chunks_exact(tw).zip(self.hist.chunks_exact_mut(512)) {
+                    let (even, odd) = h.split_at_mut(256);
+                    let mut pairs = seg.chunks_exact(2);
+                    for p in &mut pairs {
+                        even[usize::from(p[0])] += 1;
+                        odd[usize::from(p[1])] += 1;
                     }
+                    for &v in pairs.remainder() {
+                        even[usize::from(v)] += 1;
+                    }
+                }
+            }
+            for i in 0..tx {
+                let h = &self.hist[i * 512..(i + 1) * 512];
+                let mut hist = [0i64; 256];
+                for (k, o) in hist.iter_mut().enumerate() {
+                    *o = i64::from(h[k] + h[256 + k]);
                 }
                 if clip > 0 {
                     let mut clipped = 0;
@@ -109,17 +138,34 @@ impl Clahe {
             }
         }
         let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
-        // Per-column LUT offsets and weights, as OpenCV precomputes them (same f32 arithmetic,
-        // so the result stays bit-exact).
+        // Per-column tile pair and weights, as OpenCV precomputes them (same f32 arithmetic,
+        // so the result stays bit-exact), then the runs of columns sharing a tile pair.
         self.columns.clear();
         self.columns.extend((0..width).map(|x| {
             let txf = x as f32 * inv_tw - 0.5;
             let tx1f = txf.floor();
             let xa = txf - tx1f;
-            let tx1 = (tx1f as isize).max(0) as usize * 256;
-            let tx2 = ((tx1f as isize + 1) as usize).min(tx - 1) * 256;
+            let tx1 = (tx1f as isize).max(0) as usize;
+            let tx2 = ((tx1f as isize + 1) as usize).min(tx - 1);
             (tx1 as u32, tx2 as u32, xa, 1.0 - xa)
         }));
+        self.xa.clear();
+        self.xa.extend(self.columns.iter().map(|c| c.2));
+        self.xa1.clear();
+        self.xa1.extend(self.columns.iter().map(|c| c.3));
+        self.segments.clear();
+        let mut x0 = 0;
+        for x in 1..=width {
+            let pair = |c: &(u32, u32, f32, f32)| (c.0, c.1);
+            if x == width || pair(&self.columns[x]) != pair(&self.columns[x0]) {
+                self.segments.push((x0, x));
+                x0 = x;
+            }
+        }
+        for g in &mut self.gathered {
+            g.clear();
+            g.resize(width, 0);
+        }
         for y in 0..height {
             let tyf = y as f32 * inv_th - 0.5;
             let ty1f = tyf.floor();
@@ -127,30 +173,67 @@ impl Clahe {
             let ya1 = 1.0 - ya;
             let ty1 = (ty1f as isize).max(0) as usize;
             let ty2 = ((ty1f as isize + 1) as usize).min(ty - 1);
-            let l1 = &self.luts[ty1 * tx * 256..(ty1 + 1) * tx * 256];
-            let l2 = &self.luts[ty2 * tx * 256..(ty2 + 1) * tx * 256];
+            let lut = |ty: usize, t: u32| -> &[u8; 256] {
+                let k = (ty * tx + t as usize) * 256;
+                self.luts[k..k + 256].try_into().expect("256 entries")
+            };
             let (srow, drow) = (
                 &src[y * width..(y + 1) * width],
                 &mut dst[y * width..(y + 1) * width],
             );
-            for ((d, &v), &(i1, i2, xa, xa1)) in drow.iter_mut().zip(srow).zip(&self.columns) {
-                let (i1, i2) = (i1 as usize + v as usize, i2 as usize + v as usize);
-                let res = (f32::from(l1[i1]) * xa1 + f32::from(l1[i2]) * xa) * ya1
-                    + (f32::from(l2[i1]) * xa1 + f32::from(l2[i2]) * xa) * ya;
-                *d = saturate_u8(round_even(res));
+            for &(a, b) in &self.segments {
+                // Within a segment the four tiles are fixed: four 256-entry tables indexed by
+                // a byte need no bounds checks.
+                let (t1, t2) = (self.columns[a].0, self.columns[a].1);
+                let (p, q, r, s) = (lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2));
+                // Table reads here, one row's blending after in a loop the compiler turns
+                // into vector arithmetic.
+                let src = &srow[a..b];
+                let [g0, g1, g2, g3] = &mut self.gathered;
+                let n = src.len();
+                let (g0, g1, g2, g3) = (
+                    &mut g0[a..a + n],
+                    &mut g1[a..a + n],
+                    &mut g2[a..a + n],
+                    &mut g3[a..a + n],
+                );
+                for k in 0..n {
+                    let v = usize::from(src[k]);
+                    (g0[k], g1[k], g2[k], g3[k]) = (p[v], q[v], r[v], s[v]);
+                }
+            }
+            let [g0, g1, g2, g3] = &self.gathered;
+            // Equal lengths, stated, so the loop runs without bounds checks.
+            let n = drow.len();
+            let (g0, g1, g2, g3) = (&g0[..n], &g1[..n], &g2[..n], &g3[..n]);
+            let (wa, wa1) = (&self.xa[..n], &self.xa1[..n]);
+            for (k, d) in drow.iter_mut().enumerate() {
+                let (a, b, c, e) = (
+                    f32::from(g0[k]),
+                    f32::from(g1[k]),
+                    f32::from(g2[k]),
+                    f32::from(g3[k]),
+                );
+                let (xa, xa1) = (wa[k], wa1[k]);
+                let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
+                // A blend of table entries lies in [0, 255]: adding 2^23 rounds it (ties to
+                // even) into the mantissa, which then is the integer itself.
+                *d = ((res + ROUNDER).to_bits() - ROUNDER.to_bits()) as u8;
             }
         }
     }
 }
+
+/// Adding and subtracting 2^23 rounds an `f32` in `[0, 2^22)` to an integer, ties to even.
+const ROUNDER: f32 = 8_388_608.0;
 
 /// Rounds half to even like `f32::round_ties_even`, for `0 <= v < 2^22`, without the libm call:
 /// adding 2^23 leaves no fraction bits, so the FPU's default rounding (to nearest, ties to even)
 /// does the work.
 #[inline]
 fn round_even(v: f32) -> f32 {
-    const MAGIC: f32 = 8_388_608.0;
     if (0.0..4_194_304.0).contains(&v) {
-        (v + MAGIC) - MAGIC
+        (v + ROUNDER) - ROUNDER
     } else {
         v.round_ties_even()
     }

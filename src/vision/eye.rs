@@ -1,8 +1,9 @@
 //! One eye image in, identified markers out: optional CLAHE, Otsu, tracing, identification.
 
+use super::binary::BinaryImage;
 use super::clahe::Clahe;
 use super::markers::{EyeMarkers, Identifier, RingModel};
-use super::otsu::{binarize, histogram, otsu_threshold};
+use super::otsu::{histogram, otsu_threshold};
 use super::trace::Tracer;
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
@@ -21,7 +22,7 @@ pub struct EyeProcessor {
     height: usize,
     clahe: Option<Clahe>,
     equalised: Vec<u8>,
-    binary: Vec<u8>,
+    binary: BinaryImage,
     threshold: u8,
     tracer: Tracer,
     identifier: Identifier,
@@ -44,7 +45,7 @@ impl EyeProcessor {
             height: eye.height as usize,
             clahe: b.clahe_clip.map(|c| Clahe::new(c, 8, 8)),
             equalised: Vec::new(),
-            binary: Vec::new(),
+            binary: BinaryImage::new(),
             threshold: 0,
             tracer,
             identifier,
@@ -66,13 +67,14 @@ impl EyeProcessor {
             None => pixels,
         };
         self.threshold = otsu_threshold(&histogram(src));
-        binarize(src, self.threshold, &mut self.binary);
-        self.tracer.trace(&self.binary, self.width, self.height);
+        self.binary
+            .threshold(src, self.width, self.height, self.threshold);
+        self.tracer.trace(&self.binary);
         self.identifier.identify(&self.tracer, &self.model)
     }
 
     /// The binary image of the last frame (1 = light).
-    pub fn binary(&self) -> &[u8] {
+    pub fn binary(&self) -> &BinaryImage {
         &self.binary
     }
 

@@ -1,11 +1,17 @@
 //! Connected-component labelling with per-component statistics and raster moments.
 //!
-//! Run-based: each row is cut into runs of the wanted value, each run is linked (union-find)
-//! to the runs of the row above that touch it (overlapping, or diagonally adjacent for
-//! 8-connectivity), and each component's sums are accumulated per run in closed form. Final
-//! labels are numbered from 1 in raster order of each component's first pixel. Buffers are kept
+//! Run-based, in one pass: each row is cut into runs of the wanted value, and each run joins
+//! (union-find, the smaller provisional label winning) the runs of the row above that touch it
+//! (overlapping, or diagonally adjacent for 8-connectivity). Each component's sums are
+//! accumulated per run in closed form on its provisional label and merged when two labels
+//! join, so no second pass over the pixels or runs is needed. A component's smallest
+//! provisional label is that of its first run in raster order, so final labels, numbered from 1
+//! in that order, come from one sweep over the provisional labels. No label image is written:
+//! [`Labeller::label_at`] looks a pixel up among its row's runs, and
+//! [`Labeller::write_label_image`] draws the image for those who want one. Buffers are kept
 //! between calls, so labelling frame after frame allocates nothing once they have grown.
 
+use super::binary::{BinaryImage, pack8, words_per_row};
 use super::moments::Moments;
 
 /// Which neighbours join pixels into one component.
@@ -20,7 +26,7 @@ pub enum Connectivity {
 /// One connected component.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Component {
-    /// Its label in [`Labeller::labels`].
+    /// Its label (see [`Labeller::label_at`]).
     pub label: u32,
     /// First pixel in raster order, `(x, y)`.
     pub first_pixel: (u32, u32),
@@ -39,6 +45,7 @@ impl Component {
     }
 }
 
+/// Running sums of one provisional label's runs.
 #[derive(Debug, Clone, Copy, Default)]
 struct Acc {
     n: u64,
@@ -55,17 +62,78 @@ struct Acc {
     border: bool,
 }
 
+impl Acc {
+    fn new(x0: u32, y: u32) -> Self {
+        Self {
+            x0,
+            y0: y,
+            x1: x0,
+            y1: y,
+            first: (x0, y),
+            ..Self::default()
+        }
+    }
+
+    /// Adds the run `[x0, x1]` of row `y`, with `sums[k] = (sum of i, sum of i^2)` over
+    /// `i < k`.
+    #[inline]
+    fn add_run(&mut self, x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) {
+        let (n, yu) = (u64::from(x1 - x0 + 1), u64::from(y));
+        let (a, b) = (sums[x0 as usize], sums[x1 as usize + 1]);
+        let (sx, sxx) = (b.0 - a.0, b.1 - a.1);
+        self.n += n;
+        self.sx += sx;
+        self.sy += n * yu;
+        self.sxx += sxx;
+        self.sxy += yu * sx;
+        self.syy += n * yu * yu;
+        self.x0 = self.x0.min(x0);
+        self.x1 = self.x1.max(x1);
+        self.y1 = self.y1.max(y);
+        self.border |= border;
+    }
+
+    /// Takes in the sums of a label created later (so `self.first` stays the first pixel).
+    fn merge(&mut self, o: &Acc) {
+        self.n += o.n;
+        self.sx += o.sx;
+        self.sy += o.sy;
+        self.sxx += o.sxx;
+        self.sxy += o.sxy;
+        self.syy += o.syy;
+        self.x0 = self.x0.min(o.x0);
+        self.x1 = self.x1.max(o.x1);
+        self.y0 = self.y0.min(o.y0);
+        self.y1 = self.y1.max(o.y1);
+        self.border |= o.border;
+    }
+}
+
+/// A horizontal run of pixels with its provisional label.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    x0: u32,
+    x1: u32,
+    label: u32,
+}
+
 /// A reusable labeller.
 #[derive(Debug, Default, Clone)]
 pub struct Labeller {
-    labels: Vec<u32>,
     runs: Vec<Run>,
-    row_start: Vec<usize>,
+    /// Index of each row's first run, and one past the last row's last.
+    row_start: Vec<u32>,
     parent: Vec<u32>,
-    remap: Vec<u32>,
     acc: Vec<Acc>,
+    /// Final label of each provisional label.
+    remap: Vec<u32>,
     components: Vec<Component>,
+    /// Bit rows of the last [`Labeller::label`] image.
+    scratch: Vec<u64>,
+    /// Prefix sums of `x` and `x^2` along a row, for closed-form run moments.
+    sums: Vec<(u64, u64)>,
     width: usize,
+    height: usize,
 }
 
 impl Labeller {
@@ -74,15 +142,14 @@ impl Labeller {
         Self::default()
     }
 
-    /// Reserves room for images of `pixels` pixels with up to `runs` runs and `components`
-    /// components, so that labelling such images never allocates.
+    /// Reserves room for images of `pixels` pixels with up to `runs` runs, so that labelling
+    /// such images never allocates.
     pub fn reserve(&mut self, pixels: usize, runs: usize, components: usize) {
-        self.labels.reserve(pixels);
         self.runs.reserve(runs);
         self.parent.reserve(runs);
+        self.acc.reserve(runs);
         self.remap.reserve(runs);
         self.row_start.reserve(pixels.isqrt() * 4);
-        self.acc.reserve(components);
         self.components.reserve(components);
     }
 
@@ -100,98 +167,163 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         assert_eq!(image.len(), width * height, "image size");
-        self.width = width;
-        self.runs.clear();
-        self.row_start.clear();
-        self.parent.clear();
-        // Pass 1: runs, linked to the touching runs of the row above.
-        let reach = usize::from(conn == Connectivity::Eight);
-        for y in 0..height {
-            let row = &image[y * width..(y + 1) * width];
-            let above = self.row_start.last().map_or(0..0, |&s| s..self.runs.len());
-            self.row_start.push(self.runs.len());
-            let mut j = above.start;
-            let mut x = 0;
-            loop {
-                x = find_byte(row, x, value, true);
-                if x >= width {
-                    break;
+        let n = words_per_row(width);
+        let mut bits = std::mem::take(&mut self.scratch);
+        bits.clear();
+        bits.resize(n * height, 0);
+        for (row, words) in image
+            .chunks_exact(width.max(1))
+            .zip(bits.chunks_exact_mut(n.max(1)))
+        {
+            for (word, chunk) in words.iter_mut().zip(row.chunks(64)) {
+                for (k, eight) in chunk.chunks(8).enumerate() {
+                    let b = eight
+                        .iter()
+                        .enumerate()
+                        .fold(0u64, |b, (i, &p)| b | u64::from(p == value) << (8 * i));
+                    *word |= pack8(b) << (8 * k);
                 }
-                let x0 = x;
-                x = find_byte(row, x, value, false);
-                let x1 = x - 1;
-                let label = self.parent.len() as u32;
-                self.parent.push(label);
-                // Runs above that touch [x0 - reach, x1 + reach].
-                while j < above.end && self.runs[j].x1 as usize + reach < x0 {
-                    j += 1;
-                }
-                let mut k = j;
-                while k < above.end && self.runs[k].x0 as usize <= x1 + reach {
-                    union(&mut self.parent, label, self.runs[k].label);
-                    k += 1;
-                }
-                self.runs.push(Run {
-                    y: y as u32,
-                    x0: x0 as u32,
-                    x1: x1 as u32,
-                    label,
-                });
             }
         }
-        // Pass 2: final labels in raster order of first runs, sums per run, label image.
-        self.remap.clear();
-        self.remap.resize(self.parent.len(), 0);
-        self.acc.clear();
-        self.labels.clear();
-        self.labels.resize(image.len(), 0);
-        for r in &self.runs {
-            let root = find(&mut self.parent, r.label) as usize;
-            if self.remap[root] == 0 {
-                self.acc.push(Acc {
-                    x0: r.x0,
-                    y0: r.y,
-                    x1: r.x1,
-                    y1: r.y,
-                    first: (r.x0, r.y),
-                    ..Acc::default()
-                });
-                self.remap[root] = self.acc.len() as u32;
-            }
-            let f = self.remap[root];
-            let (y, x0, x1) = (r.y as usize, r.x0 as usize, r.x1 as usize);
-            self.labels[y * width + x0..=y * width + x1].fill(f);
-            let a = &mut self.acc[f as usize - 1];
-            let (n, yu, a0, a1) = ((x1 - x0 + 1) as u64, y as u64, x0 as u64, x1 as u64);
-            let sx = n * (a0 + a1) / 2;
-            // Sum of squares over [x0, x1]: S(x1) - S(x0 - 1), S(k) = k (k + 1) (2k + 1) / 6.
-            let s2 = |k: u64| k * (k + 1) * (2 * k + 1) / 6;
-            a.n += n;
-            a.sx += sx;
-            a.sy += n * yu;
-            a.sxx += s2(a1) - if a0 > 0 { s2(a0 - 1) } else { 0 };
-            a.sxy += yu * sx;
-            a.syy += n * yu * yu;
-            a.x0 = a.x0.min(r.x0);
-            a.x1 = a.x1.max(r.x1);
-            a.y1 = r.y;
-            a.border |= x0 == 0 || y == 0 || x1 + 1 == width || y + 1 == height;
-        }
-        self.components.clear();
-        self.components
-            .extend(self.acc.iter().enumerate().map(|(k, a)| Component {
-                label: k as u32 + 1,
-                first_pixel: a.first,
-                bbox: (a.x0, a.y0, a.x1 - a.x0 + 1, a.y1 - a.y0 + 1),
-                moments: Moments::from_sums(a.n, a.sx, a.sy, a.sxx, a.sxy, a.syy),
-                touches_border: a.border,
-            }));
+        self.label_rows(|y| &bits[y * n..(y + 1) * n], false, width, height, conn);
+        self.scratch = bits;
         &self.components
     }
 
-    /// The label image of the last call: 0 for other pixels, else the component's label.
-    pub fn labels(&self) -> &[u32] {
-        &self.labels
+    /// Labels the pixels of a binary image equal to `value` (`1` light, `0` dark).
+    pub fn label_binary(
+        &mut self,
+        image: &BinaryImage,
+        value: u8,
+        conn: Connectivity,
+    ) -> &[Component] {
+        let (w, h) = (image.width(), image.height());
+        self.label_rows(|y| image.row_bits(y), value == 0, w, h, conn);
+        &self.components
+    }
+
+    /// Labels the set bits of the rows (or the clear ones, when `invert`).
+    fn label_rows<'a>(
+        &mut self,
+        row: impl Fn(usize) -> &'a [u64],
+        invert: bool,
+        width: usize,
+        height: usize,
+        conn: Connectivity,
+    ) {
+        self.width = width;
+        self.height = height;
+        self.runs.clear();
+        self.row_start.clear();
+        self.parent.clear();
+        self.acc.clear();
+        if self.sums.len() != width + 1 {
+            self.sums.clear();
+            let (mut s1, mut s2) = (0u64, 0u64);
+            for x in 0..=width as u64 {
+                self.sums.push((s1, s2));
+                (s1, s2) = (s1 + x, s2 + x * x);
+            }
+        }
+        let reach = u32::from(conn == Connectivity::Eight);
+        let last_x = (width as u32).wrapping_sub(1);
+        let last_y = (height as u32).wrapping_sub(1);
+        let mut above = 0..0;
+        for y in 0..height {
+            let row = row(y);
+            let yu = y as u32;
+            let here = self.runs.len();
+            self.row_start.push(here as u32);
+            let mut j = above.start;
+            for_each_run(row, invert, width, |x0, x1| {
+                // Runs above that touch [x0 - reach, x1 + reach].
+                while j < above.end && self.runs[j].x1 + reach < x0 {
+                    j += 1;
+                }
+                let mut label = u32::MAX;
+                let mut k = j;
+                while k < above.end && self.runs[k].x0 <= x1 + reach {
+                    let r = find(&mut self.parent, self.runs[k].label);
+                    label = if label == u32::MAX {
+                        r
+                    } else {
+                        self.join(label, r)
+                    };
+                    k += 1;
+                }
+                if label == u32::MAX {
+                    label = self.parent.len() as u32;
+                    self.parent.push(label);
+                    self.acc.push(Acc::new(x0, yu));
+                }
+                let border = x0 == 0 || x1 == last_x || yu == 0 || yu == last_y;
+                self.acc[label as usize].add_run(x0, x1, yu, &self.sums, border);
+                self.runs.push(Run { x0, x1, label });
+            });
+            above = here..self.runs.len();
+        }
+        self.row_start.push(self.runs.len() as u32);
+        // A non-root's parent is a smaller label, already numbered when it is reached.
+        self.remap.clear();
+        self.components.clear();
+        for l in 0..self.parent.len() {
+            let p = self.parent[l] as usize;
+            if p == l {
+                let a = &self.acc[l];
+                let label = self.components.len() as u32 + 1;
+                self.remap.push(label);
+                self.components.push(Component {
+                    label,
+                    first_pixel: a.first,
+                    bbox: (a.x0, a.y0, a.x1 - a.x0 + 1, a.y1 - a.y0 + 1),
+                    moments: Moments::from_sums(a.n, a.sx, a.sy, a.sxx, a.sxy, a.syy),
+                    touches_border: a.border,
+                });
+            } else {
+                let r = self.remap[p];
+                self.remap.push(r);
+            }
+        }
+    }
+
+    /// Joins two roots, keeping the smaller label and its sums; returns the root.
+    fn join(&mut self, a: u32, b: u32) -> u32 {
+        if a == b {
+            return a;
+        }
+        let (lo, hi) = (a.min(b), a.max(b));
+        self.parent[hi as usize] = lo;
+        let h = self.acc[hi as usize];
+        self.acc[lo as usize].merge(&h);
+        lo
+    }
+
+    /// The label of pixel `(x, y)` in the last call, or 0 if it is not one of the labelled
+    /// pixels (or outside the image).
+    pub fn label_at(&self, x: usize, y: usize) -> u32 {
+        if x >= self.width || y >= self.height {
+            return 0;
+        }
+        let runs = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
+        let i = runs.partition_point(|r| r.x0 as usize <= x);
+        match i.checked_sub(1).map(|i| runs[i]) {
+            Some(r) if x <= r.x1 as usize => self.remap[r.label as usize],
+            _ => 0,
+        }
+    }
+
+    /// Writes the label image of the last call to `out`: 0 for other pixels, else the
+    /// component's label.
+    pub fn write_label_image(&self, out: &mut Vec<u32>) {
+        out.clear();
+        out.resize(self.width * self.height, 0);
+        for y in 0..self.height {
+            let runs = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
+            for r in runs {
+                let s = y * self.width;
+                out[s + r.x0 as usize..=s + r.x1 as usize].fill(self.remap[r.label as usize]);
+            }
+        }
     }
 
     /// The components of the last call.
@@ -200,49 +332,59 @@ impl Labeller {
     }
 }
 
-/// The first index from `from` where `row[i] == value` (`equal`) or `row[i] != value`
-/// (`!equal`), or `row.len()`. Eight bytes at a time: runs on the link's images are long.
+/// Calls `f(x0, x1)` for each run of set bits (clear bits, when `invert`) in a row of
+/// `width` pixels stored 64 to a word with the bits past the width clear, left to right.
 #[inline]
-fn find_byte(row: &[u8], from: usize, value: u8, equal: bool) -> usize {
-    const LO: u64 = 0x0101_0101_0101_0101;
-    const HI: u64 = 0x8080_8080_8080_8080;
-    let pattern = LO * u64::from(value);
-    let mut i = from;
-    while i + 8 <= row.len() {
-        let diff = u64::from_le_bytes(row[i..i + 8].try_into().expect("8 bytes")) ^ pattern;
-        // Bytes equal to `value` are the zero bytes of `diff`; the lowest flagged byte of the
-        // classic zero-byte test is exact.
-        let hits = if equal {
-            diff.wrapping_sub(LO) & !diff & HI
-        } else {
-            diff
-        };
-        if hits != 0 {
-            return i + (hits.trailing_zeros() / 8) as usize;
+fn for_each_run(words: &[u64], invert: bool, width: usize, mut f: impl FnMut(u32, u32)) {
+    let n = words.len();
+    let flip = if invert { u64::MAX } else { 0 };
+    let tail = match width % 64 {
+        0 => u64::MAX,
+        r => (1u64 << r) - 1,
+    };
+    let word = |i: usize| (words[i] ^ flip) & if i + 1 == n { tail } else { u64::MAX };
+    if n == 0 {
+        return;
+    }
+    let mut i = 0;
+    // The bits of word `i` not yet consumed.
+    let mut cur = word(0);
+    loop {
+        while cur == 0 {
+            i += 1;
+            if i == n {
+                return;
+            }
+            cur = word(i);
         }
-        i += 8;
-    }
-    while i < row.len() && (row[i] == value) != equal {
-        i += 1;
-    }
-    i
-}
-
-/// A horizontal run of pixels with a provisional label.
-#[derive(Debug, Clone, Copy)]
-struct Run {
-    y: u32,
-    x0: u32,
-    x1: u32,
-    label: u32,
-}
-
-/// Joins the sets of `a` and `b`, keeping the smaller root.
-fn union(parent: &mut [u32], a: u32, b: u32) {
-    let (ra, rb) = (find(parent, a), find(parent, b));
-    if ra != rb {
-        let (lo, hi) = (ra.min(rb), ra.max(rb));
-        parent[hi as usize] = lo;
+        let s = cur.trailing_zeros();
+        let x0 = i as u32 * 64 + s;
+        // Set bits from `s` up; the shift brings in zeros, so a run reaching the word's end
+        // shows as `s + ones == 64`.
+        let ones = (!(cur >> s)).trailing_zeros();
+        let end = if s + ones < 64 {
+            cur &= u64::MAX << (s + ones);
+            i as u32 * 64 + s + ones
+        } else {
+            // The run goes on into the next words.
+            loop {
+                i += 1;
+                if i == n {
+                    cur = 0;
+                    break n as u32 * 64;
+                }
+                let w = word(i);
+                if w != u64::MAX {
+                    let z = (!w).trailing_zeros();
+                    cur = w & (u64::MAX << z);
+                    break i as u32 * 64 + z;
+                }
+            }
+        };
+        f(x0, end.min(width as u32) - 1);
+        if i == n {
+            return;
+        }
     }
 }
 
@@ -282,28 +424,40 @@ mod tests {
         assert_eq!(c[1].first_pixel, (4, 0));
         assert_eq!(c[2].first_pixel, (4, 2));
         assert!(c.iter().all(|c| c.touches_border));
-        assert_eq!(l.labels()[2 * w + 2], 1);
+        assert_eq!(l.label_at(2, 2), 1);
+        assert_eq!((l.label_at(1, 0), l.label_at(9, 0)), (0, 0));
         // The complement: the gap columns and the corner hole.
         let bg = l.label(&im, w, h, 0, Connectivity::Eight);
         assert_eq!(bg.iter().map(|c| c.area()).sum::<u64>(), 15 - 9);
     }
 
     #[test]
-    fn byte_search_agrees_with_a_plain_scan() {
-        let row: Vec<u8> = (0..200u32)
-            .map(|i| [0u8, 1, 1, 0, 0, 0, 1, 7, 255, 1][(i * 7 % 10) as usize])
-            .collect();
-        for v in [0u8, 1, 7, 255, 3] {
-            for from in 0..row.len() + 1 {
-                for equal in [true, false] {
-                    let want = (from..row.len())
-                        .find(|&i| (row[i] == v) == equal)
-                        .unwrap_or(row.len());
-                    assert_eq!(
-                        find_byte(&row, from, v, equal),
-                        want,
-                        "v {v} from {from} equal {equal}"
-                    );
+    fn runs_of_bit_rows_agree_with_a_plain_scan() {
+        let pattern = [0u8, 1, 1, 0, 0, 0, 1, 1, 1, 1];
+        for width in [1usize, 5, 63, 64, 65, 127, 128, 129, 200] {
+            for phase in 0..10 {
+                let row: Vec<u8> = (0..width)
+                    .map(|i| pattern[(i * 7 + phase) % 10] | u8::from(i % 64 > 40))
+                    .collect();
+                let bin = BinaryImage::from_mask(&row, width, 1);
+                for invert in [false, true] {
+                    let want_value = u8::from(!invert);
+                    let mut want = Vec::new();
+                    let mut x = 0;
+                    while x < width {
+                        if row[x] == want_value {
+                            let x0 = x;
+                            while x < width && row[x] == want_value {
+                                x += 1;
+                            }
+                            want.push((x0 as u32, x as u32 - 1));
+                        } else {
+                            x += 1;
+                        }
+                    }
+                    let mut got = Vec::new();
+                    for_each_run(bin.row_bits(0), invert, width, |a, b| got.push((a, b)));
+                    assert_eq!(got, want, "width {width} phase {phase} invert {invert}");
                 }
             }
         }

@@ -176,7 +176,6 @@ impl RingModel {
 /// frames so that identifying frame after frame allocates nothing once the buffers have grown.
 #[derive(Debug, Default, Clone)]
 pub struct Identifier {
-    shapes: Vec<Moments>,
     best_child: Vec<usize>,
     child_count: Vec<u32>,
     chain: Vec<(usize, usize)>,
@@ -193,7 +192,6 @@ impl Identifier {
 
     /// Reserves room for images with up to `boundaries` boundaries.
     pub fn reserve(&mut self, boundaries: usize, rings: usize) {
-        self.shapes.reserve(boundaries);
         self.best_child.reserve(boundaries);
         self.child_count.reserve(boundaries);
         self.chain.reserve(boundaries);
@@ -210,18 +208,14 @@ impl Identifier {
         let bg = tracer.background().components();
         // Each boundary's polygon moments, once: its enclosed area steers the chain, and the
         // identified ones become features.
-        self.shapes.clear();
-        self.shapes.extend(
-            boundaries
-                .iter()
-                .map(|b| Moments::of_pixel_polygon(tracer.points(b))),
-        );
-        let shapes = &self.shapes;
-        let poly = |i: usize| Features::of(&shapes[i]);
+        // Polygon moments only for the boundaries that become features; the chain walk needs
+        // only the area each encloses, which the trace measured.
+        let poly =
+            |i: usize| Features::of(&Moments::of_pixel_polygon(tracer.points(&boundaries[i])));
         let big = |c: &Component| c.area() >= MIN_REGION;
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
         // Area each boundary encloses: what a light region holds, including everything inside.
-        let enclosed = |i: usize| shapes[i].m00;
+        let enclosed = |i: usize| boundaries[i].area();
         // For each hole: how many light regions sit in it, and the one enclosing the most.
         self.best_child.clear();
         self.best_child.resize(boundaries.len(), usize::MAX);

@@ -8,6 +8,7 @@
 //! Each stage has an exact reference definition (shared/reference/vision-algorithms.md) and is
 //! tested against OpenCV and scikit-image outputs committed as fixtures.
 
+mod binary;
 mod clahe;
 mod eye;
 mod gray;
@@ -17,6 +18,7 @@ mod moments;
 mod otsu;
 mod trace;
 
+pub use binary::{BinaryImage, MAX_SIDE};
 pub use clahe::Clahe;
 pub use eye::{Binarisation, EyeProcessor};
 pub use gray::rgb_to_gray;
@@ -25,7 +27,7 @@ pub use markers::{
     CapObservation, EyeMarkers, Features, Found, Identifier, RingModel, RingObservation,
 };
 pub use moments::{Moments, Principal};
-pub use otsu::{binarize, histogram, otsu_threshold};
+pub use otsu::{histogram, otsu_threshold};
 pub use trace::{Boundary, BoundaryKind, Tracer};
 
 /// Binary test images drawn as text.

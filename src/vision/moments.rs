@@ -52,9 +52,41 @@ impl Moments {
         Self::of_path(points.iter().copied())
     }
 
-    /// [`Moments::of_polygon`] of a traced boundary's pixel centres, without a copy.
+    /// [`Moments::of_polygon`] of a traced boundary's pixel centres, in exact integer
+    /// arithmetic (the same sums, so the same values, rounded once at the end); exact for
+    /// points within an image of up to [`crate::vision::MAX_SIDE`] pixels a side.
     pub fn of_pixel_polygon(points: &[(u32, u32)]) -> Self {
-        Self::of_path(points.iter().map(|&(x, y)| (f64::from(x), f64::from(y))))
+        let Some(&last) = points.last() else {
+            return Self::default();
+        };
+        // Sums modulo 2^64: wrapping adds and multiplies are exact in that ring, and each
+        // final sum is a polygon integral bounded by 24 * area * width * height < 2^63 for
+        // images up to 2^14 pixels a side, so it comes out exact even where a partial sum or a
+        // term overflowed.
+        let (mut a00, mut a10, mut a01, mut a20, mut a11, mut a02) =
+            (0i64, 0i64, 0i64, 0i64, 0i64, 0i64);
+        let (mut xp, mut yp) = (i64::from(last.0), i64::from(last.1));
+        for &(x, y) in points {
+            let (x, y) = (i64::from(x), i64::from(y));
+            let dxy = xp.wrapping_mul(y).wrapping_sub(x.wrapping_mul(yp));
+            let (sx, sy) = (xp + x, yp + y);
+            a00 = a00.wrapping_add(dxy);
+            a10 = a10.wrapping_add(dxy.wrapping_mul(sx));
+            a01 = a01.wrapping_add(dxy.wrapping_mul(sy));
+            a20 = a20.wrapping_add(dxy.wrapping_mul(xp * sx + x * x));
+            a11 = a11.wrapping_add(dxy.wrapping_mul(xp * (sy + yp) + x * (sy + y)));
+            a02 = a02.wrapping_add(dxy.wrapping_mul(yp * sy + y * y));
+            (xp, yp) = (x, y);
+        }
+        let s = if a00 < 0 { -1.0 } else { 1.0 };
+        Self {
+            m00: s * a00 as f64 / 2.0,
+            m10: s * a10 as f64 / 6.0,
+            m01: s * a01 as f64 / 6.0,
+            m20: s * a20 as f64 / 12.0,
+            m11: s * a11 as f64 / 24.0,
+            m02: s * a02 as f64 / 12.0,
+        }
     }
 
     fn of_path(points: impl ExactSizeIterator<Item = (f64, f64)> + Clone) -> Self {

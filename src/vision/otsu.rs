@@ -62,12 +62,6 @@ pub fn otsu_threshold(h: &[u32; 256]) -> u8 {
     max_val
 }
 
-/// Writes `1` for pixels above `threshold` and `0` for the rest.
-pub fn binarize(pixels: &[u8], threshold: u8, out: &mut Vec<u8>) {
-    out.clear();
-    out.extend(pixels.iter().map(|&p| u8::from(p > threshold)));
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -79,9 +73,7 @@ mod tests {
         let t = otsu_threshold(&histogram(&img));
         // Every level from 50 to 199 separates the classes equally well; the lowest wins.
         assert_eq!(t, 50);
-        let mut b = Vec::new();
-        binarize(&img, t, &mut b);
-        assert_eq!(b.iter().filter(|&&v| v == 1).count(), 60);
+        assert_eq!(img.iter().filter(|&&v| v > t).count(), 60);
     }
 
     #[test]

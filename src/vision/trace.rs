@@ -14,6 +14,7 @@
 //! leave it in the same direction as the first time (Jacob's criterion), so single pixels,
 //! one-pixel lines (traced out and back) and spurs end correctly.
 
+use super::binary::BinaryImage;
 use super::label::{Connectivity, Labeller};
 
 /// Clockwise on screen, starting west: W, NW, N, NE, E, SE, S, SW.
@@ -27,13 +28,6 @@ const DIRS: [(i32, i32); 8] = [
     (0, 1),
     (-1, 1),
 ];
-
-/// The direction index of a unit step.
-fn dir_of(dx: i32, dy: i32) -> usize {
-    DIRS.iter()
-        .position(|&d| d == (dx, dy))
-        .expect("a unit step")
-}
 
 /// Outer boundary or hole boundary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,6 +52,16 @@ pub struct Boundary {
     pub parent: Option<usize>,
     start: usize,
     len: usize,
+    /// Twice the signed area of the polygon through the points (shoelace sum).
+    area2: i64,
+}
+
+impl Boundary {
+    /// Area of the polygon through the boundary's pixel centres (the `m00` of
+    /// [`crate::vision::Moments::of_pixel_polygon`] of its points).
+    pub fn area(&self) -> f64 {
+        self.area2.unsigned_abs() as f64 / 2.0
+    }
 }
 
 /// Traces all boundaries of binary images, reusing its buffers.
@@ -92,31 +96,20 @@ impl Tracer {
         self.outer_of.reserve(boundaries);
     }
 
-    /// Traces every boundary of `bin` (1 = foreground): for each component in label order its
+    /// Traces every boundary of `bin`: for each foreground component in label order its
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
-    ///
-    /// # Panics
-    /// If `bin` is not `width * height` bytes.
-    pub fn trace(&mut self, bin: &[u8], width: usize, height: usize) -> &[Boundary] {
+    pub fn trace(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.points.clear();
         self.boundaries.clear();
-        self.fg.label(bin, width, height, 1, Connectivity::Eight);
-        self.bg.label(bin, width, height, 0, Connectivity::Four);
-        let is_fg = |x: i32, y: i32| {
-            x >= 0
-                && y >= 0
-                && (x as usize) < width
-                && (y as usize) < height
-                && bin[y as usize * width + x as usize] == 1
-        };
+        self.fg.label_binary(bin, 1, Connectivity::Eight);
+        self.bg.label_binary(bin, 0, Connectivity::Four);
         // Holes: background components clear of the border, grouped by the component around
         // them. The pixel west of a hole's first pixel is foreground (a background one would
         // belong to the hole) and is where its trace starts, with the hole behind it (east).
         self.holes.clear();
-        let fg_labels = self.fg.labels();
         for h in self.bg.components().iter().filter(|h| !h.touches_border) {
             let (x, y) = h.first_pixel;
-            let component = fg_labels[y as usize * width + x as usize - 1];
+            let component = self.fg.label_at(x as usize - 1, y as usize);
             self.holes.push((component, h.label));
         }
         self.holes.sort_unstable();
@@ -128,9 +121,8 @@ impl Tracer {
         for c in self.fg.components() {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
-            let (x, y) = c.first_pixel;
             let start = self.points.len();
-            trace_one(&is_fg, (x as i32, y as i32), 0, &mut self.points);
+            let area2 = trace_one(bin, c.first_pixel, 0, &mut self.points);
             self.boundaries.push(Boundary {
                 kind: BoundaryKind::Outer,
                 component: c.label,
@@ -138,6 +130,7 @@ impl Tracer {
                 parent: None,
                 start,
                 len: self.points.len() - start,
+                area2,
             });
             while let Some(&&(component, hole)) = holes.peek() {
                 if component != c.label {
@@ -146,7 +139,7 @@ impl Tracer {
                 holes.next();
                 let (hx, hy) = self.bg.components()[hole as usize - 1].first_pixel;
                 let start = self.points.len();
-                trace_one(&is_fg, (hx as i32 - 1, hy as i32), 4, &mut self.points);
+                let area2 = trace_one(bin, (hx - 1, hy), 4, &mut self.points);
                 self.hole_boundary[hole as usize] = Some(self.boundaries.len());
                 self.boundaries.push(Boundary {
                     kind: BoundaryKind::Hole,
@@ -155,22 +148,31 @@ impl Tracer {
                     parent: Some(outer),
                     start,
                     len: self.points.len() - start,
+                    area2,
                 });
             }
         }
         // A component whose first pixel has a hole to its west sits inside that hole.
-        let bg_labels = self.bg.labels();
         for (k, c) in self.fg.components().iter().enumerate() {
             let (x, y) = c.first_pixel;
             if x == 0 {
                 continue;
             }
-            let west = bg_labels[y as usize * width + x as usize - 1] as usize;
+            let west = self.bg.label_at(x as usize - 1, y as usize) as usize;
             if let Some(&Some(hb)) = self.hole_boundary.get(west) {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
             }
         }
         &self.boundaries
+    }
+
+    /// [`Tracer::trace`] of a mask of `width * height` bytes (non-zero = foreground).
+    ///
+    /// # Panics
+    /// If `mask` is not `width * height` bytes.
+    pub fn trace_mask(&mut self, mask: &[u8], width: usize, height: usize) -> &[Boundary] {
+        let bin = BinaryImage::from_mask(mask, width, height);
+        self.trace(&bin)
     }
 
     /// The points of a boundary, `(x, y)` pixel centres in tracing order (the start is not
@@ -195,41 +197,111 @@ impl Tracer {
     }
 }
 
-/// Traces one boundary from `start`, whose background neighbour in direction `back` is where
-/// the trace comes from; appends the points.
-fn trace_one(
-    is_fg: &impl Fn(i32, i32) -> bool,
-    start: (i32, i32),
-    back: usize,
-    out: &mut Vec<(u32, u32)>,
-) {
-    out.push((start.0 as u32, start.1 as u32));
-    let (mut c, mut b) = (start, back);
-    let mut first: Option<usize> = None;
-    loop {
-        let mut next = None;
-        for k in 1..=8 {
-            let d = (b + k) % 8;
-            if is_fg(c.0 + DIRS[d].0, c.1 + DIRS[d].1) {
-                next = Some(d);
-                break;
-            }
+/// The direction from the neighbour examined just before a step in direction `d` to the pixel
+/// the step lands on: the backtrack direction after the step.
+const BACK: [usize; 8] = {
+    let mut b = [0; 8];
+    let mut d = 0;
+    while d < 8 {
+        let p = DIRS[(d + 7) % 8];
+        let (dx, dy) = (p.0 - DIRS[d].0, p.1 - DIRS[d].1);
+        let mut k = 0;
+        while DIRS[k].0 != dx || DIRS[k].1 != dy {
+            k += 1;
         }
-        let Some(d) = next else { break }; // an isolated pixel
-        if c == start && first == Some(d) {
+        b[d] = k;
+        d += 1;
+    }
+    b
+};
+
+/// Bit `d` of a neighbourhood code says whether the neighbour in direction `d` is foreground;
+/// the code's index is three bits per row, `above | middle << 3 | below << 6`, each row's bits
+/// west to east (the middle bit of the middle row, the pixel itself, is ignored).
+const fn neighbour_bits(code: usize) -> u32 {
+    // Code bit of each direction: W, NW, N, NE, E, SE, S, SW.
+    const FROM: [usize; 8] = [3, 0, 1, 2, 5, 8, 7, 6];
+    let mut m = 0;
+    let mut d = 0;
+    while d < 8 {
+        m |= (((code >> FROM[d]) & 1) as u32) << d;
+        d += 1;
+    }
+    m
+}
+
+/// `NEXT[b * 512 + code]`: the first foreground neighbour clockwise after the backtrack
+/// direction `b`, or 8 for none (an isolated pixel).
+static NEXT: [u8; 8 * 512] = {
+    let mut t = [8u8; 8 * 512];
+    let mut b = 0;
+    while b < 8 {
+        let mut code = 0;
+        while code < 512 {
+            let m = neighbour_bits(code);
+            let mut k = 1;
+            while k <= 8 {
+                let d = (b + k) % 8;
+                if m >> d & 1 == 1 {
+                    t[b * 512 + code] = d as u8;
+                    break;
+                }
+                k += 1;
+            }
+            code += 1;
+        }
+        b += 1;
+    }
+    t
+};
+
+/// Three pixels of 0/1 bytes, read four at a time, as three bits west to east: the multiply
+/// moves bytes 0, 1, 2 to bits 16, 17, 18 without carries into them.
+#[inline]
+fn three(px: &[u8], at: usize) -> usize {
+    let v = u32::from_le_bytes(px[at..at + 4].try_into().expect("4 bytes")) & 0x0001_0101;
+    ((u64::from(v) * ((1 << 16) | (1 << 9) | (1 << 2))) >> 16) as usize & 7
+}
+
+/// Traces one boundary from `start`, whose background neighbour in direction `back` is where
+/// the trace comes from; appends the points and returns twice the polygon's signed area.
+fn trace_one(bin: &BinaryImage, start: (u32, u32), back: usize, out: &mut Vec<(u32, u32)>) -> i64 {
+    // The border (and one spare byte at the end of the buffer) makes every neighbourhood read
+    // of an image pixel a valid index.
+    let s = bin.stride() as isize;
+    let offset: [isize; 8] = [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1];
+    let px = bin.padded();
+    let stride = bin.stride();
+    let origin = bin.index(start.0 as usize, start.1 as usize);
+    out.push(start);
+    let (mut c, mut b) = (origin, back);
+    let (mut x, mut y) = (start.0 as i32, start.1 as i32);
+    let mut first: Option<usize> = None;
+    // Shoelace sum of the steps: each step from (x, y) by (dx, dy) adds x dy - y dx.
+    let mut area2 = 0i64;
+    loop {
+        let code =
+            three(px, c - stride - 1) | three(px, c - 1) << 3 | three(px, c + stride - 1) << 6;
+        let d = usize::from(NEXT[b * 512 + code]);
+        if d == 8 {
+            break; // an isolated pixel
+        }
+        if c == origin && first == Some(d) {
             // Back at the start, leaving the way it first left: done. The start was appended
             // again on re-entry; drop the copy.
             out.pop();
             break;
         }
         first.get_or_insert(d);
-        let n = (c.0 + DIRS[d].0, c.1 + DIRS[d].1);
-        // The neighbour examined just before `n` is background; it becomes the backtrack.
-        let p = (c.0 + DIRS[(d + 7) % 8].0, c.1 + DIRS[(d + 7) % 8].1);
-        b = dir_of(p.0 - n.0, p.1 - n.1);
-        c = n;
-        out.push((c.0 as u32, c.1 as u32));
+        c = c.wrapping_add_signed(offset[d]);
+        let (dx, dy) = DIRS[d];
+        area2 += i64::from(x * dy - y * dx);
+        x += dx;
+        y += dy;
+        b = BACK[d];
+        out.push((x as u32, y as u32));
     }
+    area2
 }
 
 #[cfg(test)]
@@ -244,10 +316,26 @@ mod tests {
     fn traced(rows: &[&str]) -> Vec<Traced> {
         let (im, w, h) = img(rows);
         let mut t = Tracer::new();
-        let bs = t.trace(&im, w, h).to_vec();
+        let bs = t.trace_mask(&im, w, h).to_vec();
         bs.iter()
             .map(|b| (b.kind, b.parent, t.points(b).to_vec()))
             .collect()
+    }
+
+    #[test]
+    fn neighbourhood_codes_follow_the_direction_table() {
+        // Draw each neighbour alone in a 3x3 image and read its code back.
+        for (d, &(dx, dy)) in DIRS.iter().enumerate() {
+            let mut im = [0u8; 9];
+            im[((1 + dy) * 3 + 1 + dx) as usize] = 1;
+            let bin = BinaryImage::from_mask(&im, 3, 3);
+            let (px, c, st) = (bin.padded(), bin.index(1, 1), bin.stride());
+            let code = three(px, c - st - 1) | three(px, c - 1) << 3 | three(px, c + st - 1) << 6;
+            assert_eq!(neighbour_bits(code), 1 << d, "direction {d}");
+            for b in 0..8 {
+                assert_eq!(usize::from(NEXT[b * 512 + code]), d);
+            }
+        }
     }
 
     #[test]
@@ -258,6 +346,11 @@ mod tests {
         );
         // A line is traced out and back; the start is not repeated.
         let line = traced(&["....", ".###", "...."]);
+        let mut t = Tracer::new();
+        let (im, w, h) = img(&["....", ".###", "...."]);
+        assert_eq!(t.trace_mask(&im, w, h)[0].area(), 0.0);
+        let (im, w, h) = img(&["###", "###", "###"]);
+        assert_eq!(t.trace_mask(&im, w, h)[0].area(), 4.0);
         assert_eq!(line[0].2, [(1, 1), (2, 1), (3, 1), (2, 1)]);
         // A 2x2 block clockwise on screen from its top-left pixel.
         let block = traced(&["##", "##"]);
@@ -285,6 +378,21 @@ mod tests {
             (b[2].0, b[2].1, b[2].2.clone()),
             (BoundaryKind::Outer, Some(1), vec![(2, 2)])
         );
+    }
+
+    #[test]
+    fn traced_area_is_the_polygon_area_of_the_points() {
+        use crate::vision::Moments;
+        let (w, h) = (37, 23);
+        let im: Vec<u8> = (0..w * h)
+            .map(|i: usize| u8::from(((i * 2_654_435_761usize) >> 7) % 5 < 3))
+            .collect();
+        let mut t = Tracer::new();
+        let bs = t.trace_mask(&im, w, h).to_vec();
+        assert!(bs.len() > 10);
+        for b in &bs {
+            assert_eq!(b.area(), Moments::of_pixel_polygon(t.points(b)).m00);
+        }
     }
 
     #[test]

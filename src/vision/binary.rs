@@ -1,0 +1,221 @@
+//! Binary images, the input of labelling and tracing, kept in two forms.
+//!
+//! Bytes with a one-pixel background border, so that a boundary trace can step to any of a
+//! pixel's eight neighbours by a fixed offset without testing for the image edge (outside the
+//! image reads as background, which is also what makes a blob touching the edge get a closed
+//! boundary); and one bit per pixel, 64 to a word, so that labelling finds the runs of a row a
+//! word at a time.
+
+/// The largest image side the vision path takes: polygon moments are exact integer sums up to
+/// this size (see [`crate::vision::Moments::of_pixel_polygon`]).
+pub const MAX_SIDE: usize = 16_384;
+
+/// A `width x height` image of `0` (background, dark) and `1` (foreground, light) pixels,
+/// stored with a background border one pixel wide all round.
+#[derive(Debug, Clone, Default)]
+pub struct BinaryImage {
+    width: usize,
+    height: usize,
+    data: Vec<u8>,
+    bits: Vec<u64>,
+}
+
+impl BinaryImage {
+    /// An empty image; fill it with [`BinaryImage::threshold`] or [`BinaryImage::copy_mask`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Resizes to `width x height`, keeping the buffer when it is big enough, and clears the
+    /// border (the interior is left for the caller to overwrite).
+    fn shape(&mut self, width: usize, height: usize) {
+        assert!(
+            width <= MAX_SIDE && height <= MAX_SIDE,
+            "a {width}x{height} image is larger than {MAX_SIDE} pixels a side"
+        );
+        let stride = width + 2;
+        if (self.width, self.height) != (width, height) {
+            self.width = width;
+            self.height = height;
+            self.data.clear();
+            // One spare byte: neighbourhood reads take four bytes where they need three.
+            self.data.resize(stride * (height + 2) + 1, 0);
+            self.bits.clear();
+            self.bits.resize(words_per_row(width) * height, 0);
+        }
+    }
+
+    /// Packs row `y`'s bytes into its bit words, eight bytes per multiply.
+    fn pack_row(&mut self, y: usize) {
+        let n = words_per_row(self.width);
+        let s = self.stride() * (y + 1) + 1;
+        let (row, bits) = (
+            &self.data[s..s + self.width],
+            &mut self.bits[y * n..(y + 1) * n],
+        );
+        let mut sixty_fours = row.chunks_exact(64);
+        for (word, c) in bits.iter_mut().zip(&mut sixty_fours) {
+            let mut w = 0u64;
+            for (k, eight) in c.chunks_exact(8).enumerate() {
+                w |= pack8(u64::from_le_bytes(eight.try_into().expect("8 bytes"))) << (8 * k);
+            }
+            *word = w;
+        }
+        let rest = sixty_fours.remainder();
+        if let Some(last) = bits.last_mut().filter(|_| !rest.is_empty()) {
+            *last = rest
+                .iter()
+                .enumerate()
+                .fold(0, |w, (i, &v)| w | u64::from(v) << i);
+        }
+    }
+
+    /// Sets the image to `src > threshold` (pixels above the threshold are foreground, as
+    /// OpenCV's `THRESH_BINARY`), for an 8-bit `src` of `width * height` bytes.
+    ///
+    /// # Panics
+    /// If `src` is not `width * height` bytes, or a side exceeds [`MAX_SIDE`].
+    pub fn threshold(&mut self, src: &[u8], width: usize, height: usize, threshold: u8) {
+        assert_eq!(src.len(), width * height, "image size");
+        self.shape(width, height);
+        for y in 0..height {
+            let s = &src[y * width..(y + 1) * width];
+            for (d, &v) in self.row_mut(y).iter_mut().zip(s) {
+                *d = u8::from(v > threshold);
+            }
+            self.pack_row(y);
+        }
+    }
+
+    /// Sets the image to `mask != 0` for a mask of `width * height` bytes.
+    ///
+    /// # Panics
+    /// If `mask` is not `width * height` bytes, or a side exceeds [`MAX_SIDE`].
+    pub fn copy_mask(&mut self, mask: &[u8], width: usize, height: usize) {
+        assert_eq!(mask.len(), width * height, "image size");
+        self.shape(width, height);
+        for y in 0..height {
+            let s = &mask[y * width..(y + 1) * width];
+            for (d, &v) in self.row_mut(y).iter_mut().zip(s) {
+                *d = u8::from(v != 0);
+            }
+            self.pack_row(y);
+        }
+    }
+
+    /// A new image of `mask != 0`.
+    pub fn from_mask(mask: &[u8], width: usize, height: usize) -> Self {
+        let mut b = Self::new();
+        b.copy_mask(mask, width, height);
+        b
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row `y` (without the border).
+    pub fn row(&self, y: usize) -> &[u8] {
+        let s = self.stride() * (y + 1) + 1;
+        &self.data[s..s + self.width]
+    }
+
+    fn row_mut(&mut self, y: usize) -> &mut [u8] {
+        let s = self.stride() * (y + 1) + 1;
+        &mut self.data[s..s + self.width]
+    }
+
+    /// The pixel at `(x, y)`; anything outside the image is background.
+    pub fn get(&self, x: i64, y: i64) -> u8 {
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            0
+        } else {
+            self.data[self.index(x as usize, y as usize)]
+        }
+    }
+
+    /// Row `y` as bits: pixel `x` is bit `x % 64` of word `x / 64`; bits past the width are 0.
+    pub fn row_bits(&self, y: usize) -> &[u64] {
+        let n = words_per_row(self.width);
+        &self.bits[y * n..(y + 1) * n]
+    }
+
+    /// Appends the pixels without the border, row by row, to `out` (cleared first).
+    pub fn write_unpadded(&self, out: &mut Vec<u8>) {
+        out.clear();
+        for y in 0..self.height {
+            out.extend_from_slice(self.row(y));
+        }
+    }
+
+    /// Distance in the buffer from a pixel to the one below it.
+    pub(crate) fn stride(&self) -> usize {
+        self.width + 2
+    }
+
+    /// Buffer index of pixel `(x, y)` (which may be on the border, `-1..=width`, as `x + 1`).
+    pub(crate) fn index(&self, x: usize, y: usize) -> usize {
+        (y + 1) * self.stride() + x + 1
+    }
+
+    /// The whole buffer, border included.
+    pub(crate) fn padded(&self) -> &[u8] {
+        &self.data
+    }
+}
+
+/// Words of 64 bits for a row of `width` pixels.
+pub(crate) fn words_per_row(width: usize) -> usize {
+    width.div_ceil(64)
+}
+
+/// The low bits of eight bytes that are each 0 or 1, as one byte (byte `i` to bit `i`): the
+/// multiply shifts byte `i` by `56 - 7 i`, lining the bits up in the top byte without carries.
+#[inline]
+pub(crate) fn pack8(bytes: u64) -> u64 {
+    bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packing_puts_byte_i_in_bit_i() {
+        for m in 0..=255u64 {
+            let bytes = (0..8).map(|i| ((m >> i) & 1) << (8 * i)).sum();
+            assert_eq!(pack8(bytes), m);
+        }
+        let mut b = BinaryImage::new();
+        let row: Vec<u8> = (0..130).map(|x| u8::from(x % 3 == 0 || x == 129)).collect();
+        b.copy_mask(&row, 130, 1);
+        let bits = b.row_bits(0);
+        assert_eq!(bits.len(), 3);
+        for x in 0..192 {
+            let want = x < 130 && row[x] == 1;
+            assert_eq!((bits[x / 64] >> (x % 64)) & 1 == 1, want, "x {x}");
+        }
+    }
+
+    #[test]
+    fn threshold_puts_pixels_above_it_in_the_foreground_and_keeps_a_dark_border() {
+        let mut b = BinaryImage::new();
+        b.threshold(&[10, 11, 12, 200, 11, 0], 3, 2, 11);
+        assert_eq!((b.row(0), b.row(1)), (&[0, 0, 1][..], &[1, 0, 0][..]));
+        assert_eq!((b.get(-1, 0), b.get(3, 1), b.get(0, 2)), (0, 0, 0));
+        // Reusing the buffer for a different size leaves no stale border pixels.
+        b.copy_mask(&[1; 4], 4, 1);
+        assert_eq!(b.padded().iter().filter(|&&v| v == 1).count(), 4);
+        b.copy_mask(&[1; 6], 2, 3);
+        assert_eq!(b.padded().iter().filter(|&&v| v == 1).count(), 6);
+        let mut flat = Vec::new();
+        b.write_unpadded(&mut flat);
+        assert_eq!(flat, [1; 6]);
+    }
+}
