@@ -171,6 +171,47 @@ pub fn split_stereo(
     Ok(())
 }
 
+/// Splits a frame of any layout into 8-bit eye images, reusing the caller's buffers: both eyes
+/// of a stereo frame, or the one mono image (RGB converted to gray with the paper's weights).
+/// Returns how many eyes were written.
+///
+/// # Errors
+/// [`LayoutError`] if `bytes` is not exactly one frame of the given size and layout.
+pub fn split_eyes(
+    bytes: &[u8],
+    layout: PixelLayout,
+    width: u32,
+    height: u32,
+    eyes: &mut [Vec<u8>; 2],
+) -> Result<usize, LayoutError> {
+    let want = layout.frame_bytes(width, height);
+    if bytes.len() != want {
+        return Err(LayoutError {
+            got: bytes.len(),
+            want,
+            layout,
+            width,
+            height,
+        });
+    }
+    let [left, right] = eyes;
+    match layout {
+        PixelLayout::Y8i | PixelLayout::Rows => {
+            split_stereo(bytes, layout, width, height, left, right)?;
+            Ok(2)
+        }
+        PixelLayout::Gray8 => {
+            left.clear();
+            left.extend_from_slice(bytes);
+            Ok(1)
+        }
+        PixelLayout::Rgb24 => {
+            crate::vision::rgb_to_gray(bytes, left);
+            Ok(1)
+        }
+    }
+}
+
 /// Interleaves two eyes into the byte-interleaved `Y8i` layout (left byte first).
 pub fn interleave_y8i(left: &[u8], right: &[u8], out: &mut Vec<u8>) {
     out.clear();

@@ -1,6 +1,6 @@
 //! Marker identification on the bundled recordings, checked against the simulator's truth.
 
-use inflink::frame::split_stereo;
+use inflink::frame::split_eyes;
 use inflink::recording::truth::Visibility;
 use inflink::recording::{Item, RecordingReader};
 use inflink::vision::{Binarisation, EyeProcessor, Found};
@@ -22,23 +22,24 @@ fn mismatches(name: &str, clahe: Option<f64>) -> (usize, Vec<String>) {
         .iter()
         .map(|e| EyeProcessor::new(e, &g, Binarisation { clahe_clip: clahe }))
         .collect();
-    let (mut l, mut rr) = (Vec::new(), Vec::new());
+    let mut images = [Vec::new(), Vec::new()];
     let mut found = Vec::new();
     let mut problems = Vec::new();
     let mut checked = 0;
     while let Some(item) = r.next_item().unwrap() {
         match item {
             Item::Frame(f) => {
-                split_stereo(
+                let n = split_eyes(
                     &f.bytes,
                     h.device.layout,
                     h.device.width,
                     h.device.height,
-                    &mut l,
-                    &mut rr,
+                    &mut images,
                 )
                 .unwrap();
-                found = vec![eyes[0].process(&l).clone(), eyes[1].process(&rr).clone()];
+                found = (0..n)
+                    .map(|e| eyes[e].process(&images[e]).clone())
+                    .collect();
             }
             Item::Truth(t) => {
                 for (e, vis) in t.visibility.iter().enumerate() {
@@ -93,9 +94,11 @@ fn every_visible_ring_and_marker_is_found_with_its_number() {
         ("stereo-bend.mcap", None),
         ("stereo-multi.mcap", None),
         ("stereo-led.mcap", Some(40.0)),
+        ("mono-bend.mcap", None),
     ] {
         let (checked, problems) = mismatches(name, clahe);
-        assert!(checked >= 30 * 2 * 14, "{name}: {checked}");
+        let eyes = if name.starts_with("mono") { 1 } else { 2 };
+        assert!(checked >= 30 * eyes * 14, "{name}: {checked}");
         all.extend(problems);
     }
     assert!(

@@ -179,6 +179,8 @@ pub struct Identifier {
     best_child: Vec<usize>,
     child_count: Vec<u32>,
     chain: Vec<(usize, usize)>,
+    /// A candidate chain, while the start is chosen.
+    trial: Vec<(usize, usize)>,
     measured: Vec<f64>,
     candidates: Vec<(f64, CapObservation)>,
     out: EyeMarkers,
@@ -195,6 +197,7 @@ impl Identifier {
         self.best_child.reserve(boundaries);
         self.child_count.reserve(boundaries);
         self.chain.reserve(boundaries);
+        self.trial.reserve(boundaries);
         self.measured.reserve(boundaries);
         self.candidates.reserve(boundaries);
         self.out.rings.reserve(rings);
@@ -206,8 +209,6 @@ impl Identifier {
         let boundaries = tracer.boundaries();
         let fg = tracer.foreground().components();
         let bg = tracer.background().components();
-        // Each boundary's polygon moments, once: its enclosed area steers the chain, and the
-        // identified ones become features.
         // Polygon moments only for the boundaries that become features; the chain walk needs
         // only the area each encloses, which the trace measured.
         let poly =
@@ -232,36 +233,54 @@ impl Identifier {
                 }
             }
         }
-        // The light region where the chain starts: the largest top-level light component.
-        let start = boundaries
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| b.kind == BoundaryKind::Outer && b.parent.is_none())
-            .max_by_key(|(i, _)| light_area(*i))
-            .map(|(i, _)| i);
-        // Walk inwards: (hole boundary, outer boundary of the light inside it). Into the hole,
-        // and then the light region, that encloses the most: a broken gap (a C-shaped light
-        // region left by a dent or an occlusion) encloses little, the next ring's gap the rest.
-        self.chain.clear();
-        let mut innermost = start;
-        while let Some(light) = innermost {
-            let comp = boundaries[light].component;
-            let next = boundaries
-                .iter()
-                .enumerate()
-                .filter(|(h, b)| {
-                    b.kind == BoundaryKind::Hole
-                        && b.component == comp
-                        && self.best_child[*h] != usize::MAX
-                })
-                .map(|(h, _)| (h, self.best_child[h]))
-                .max_by(|a, b| enclosed(a.1).total_cmp(&enclosed(b.1)));
-            match next {
-                Some((h, main)) => {
-                    self.chain.push((h, main));
-                    innermost = Some(main);
+        // Walk inwards from a light region: (hole boundary, outer boundary of the light inside
+        // it). Into the hole, and then the light region, that encloses the most: a broken gap
+        // (a C-shaped light region left by a dent or an occlusion) encloses little, the next
+        // ring's gap the rest.
+        let best_child = &self.best_child;
+        let walk = |start: usize, chain: &mut Vec<(usize, usize)>| {
+            chain.clear();
+            let mut light = start;
+            loop {
+                let comp = boundaries[light].component;
+                let next = boundaries
+                    .iter()
+                    .enumerate()
+                    .filter(|(h, b)| {
+                        b.kind == BoundaryKind::Hole
+                            && b.component == comp
+                            && best_child[*h] != usize::MAX
+                    })
+                    .map(|(h, _)| (h, best_child[h]))
+                    .max_by(|a, b| enclosed(a.1).total_cmp(&enclosed(b.1)));
+                match next {
+                    Some((h, main)) => {
+                        chain.push((h, main));
+                        light = main;
+                    }
+                    None => break,
                 }
-                None => break,
+            }
+        };
+        // The light region where the chain starts: of the top-level light components, the one
+        // with the longest chain inside (then the largest). Usually that is the one light
+        // region touching the border; when the first visible ring is cut by the border on two
+        // sides (the mono camera's view), the light outside it falls apart into corner pieces
+        // holding nothing, and the chain starts in the gap inside that ring.
+        let mut start = None;
+        self.chain.clear();
+        for (i, b) in boundaries.iter().enumerate() {
+            if b.kind != BoundaryKind::Outer || b.parent.is_some() {
+                continue;
+            }
+            walk(i, &mut self.trial);
+            let better = match start {
+                None => true,
+                Some(s) => (self.trial.len(), light_area(i)) > (self.chain.len(), light_area(s)),
+            };
+            if better {
+                start = Some(i);
+                std::mem::swap(&mut self.chain, &mut self.trial);
             }
         }
         let n = model.radii.len();
