@@ -13,6 +13,7 @@
 #![deny(unsafe_code)]
 
 pub mod camera;
+pub mod estimate;
 pub mod frame;
 pub mod geometry;
 pub mod outfile;

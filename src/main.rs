@@ -27,6 +27,8 @@ enum Command {
     Sim(cli::sim::SimArgs),
     Info(cli::info::InfoArgs),
     Features(cli::features::FeaturesArgs),
+    Train(cli::train::TrainArgs),
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +45,8 @@ fn main() -> ExitCode {
         Command::Sim(a) => cli::sim::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Features(a) => cli::features::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Eval(a) => cli::eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -28,3 +28,6 @@ mod vision_recordings;
 
 /// The vision path allocates nothing per frame (installs a counting global allocator).
 mod alloc_free;
+
+/// Estimation: held-out scores and model and data errors.
+mod estimation;

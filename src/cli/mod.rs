@@ -10,9 +10,11 @@ macro_rules! outln {
 }
 
 pub mod draw;
+pub mod eval;
 pub mod features;
 pub mod info;
 pub mod sim;
+pub mod train;
 
 use anyhow::Context;
 use inflink::outfile::OutputFile;
@@ -45,4 +47,31 @@ pub fn write_png(
     }
     out.commit()?;
     Ok(())
+}
+
+/// A progress bar on stderr for `len` frames of work.
+pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+/// A spinner-like bar for work of unknown length, counting `unit`s.
+pub fn counter(what: &str, unit: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{msg}} {{spinner}} {{pos}} {unit}, {{elapsed}}"
+        ))
+        .expect("valid template"),
+    );
+    bar.set_message(what.to_string());
+    bar
 }

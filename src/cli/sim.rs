@@ -2,7 +2,6 @@
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use inflink::geometry::{CapKind, GeometryParams, LinkGeometry, PatternKind};
 use inflink::outfile::OutputFile;
 use inflink::recording::{RecordingHeader, RecordingWriter, WriterOptions};
@@ -203,7 +202,7 @@ pub fn run(a: SimArgs) -> anyhow::Result<()> {
             ..WriterOptions::default()
         };
         let mut writer = RecordingWriter::new(file, &header, options)?;
-        let bar = progress(poses.len() as u64, "rendering");
+        let bar = super::progress(poses.len() as u64, "rendering");
         render_ordered(&simulator, &poses, |frame, truth| {
             writer.write_frame(&frame)?;
             writer.write_truth(&truth)?;
@@ -238,17 +237,6 @@ pub fn run(a: SimArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-fn progress(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_string());
-    bar
 }
 
 /// Renders the poses on every core and hands the frames to `sink` in order.
@@ -298,7 +286,7 @@ fn render_ordered(
 fn bench(simulator: &Simulator, poses: &[Pose], json: bool) -> anyhow::Result<()> {
     let mut scratch = Scratch::default();
     let mut times = Vec::with_capacity(poses.len());
-    let bar = progress(2 * poses.len() as u64, "benchmarking");
+    let bar = super::progress(2 * poses.len() as u64, "benchmarking");
     for (k, p) in poses.iter().enumerate() {
         let t = Instant::now();
         std::hint::black_box(simulator.render(k as u64, p, &mut scratch));

@@ -1,0 +1,127 @@
+//! Scores against truth, as the paper's tables report them.
+
+use super::curve::Curve;
+use crate::geometry::LinkGeometry;
+use crate::recording::truth::Truth;
+use serde::Serialize;
+
+/// Errors of one frame's bending curve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurveError {
+    /// Root mean square over the ring stations of the distance between estimated and true
+    /// deflection, metres.
+    pub rmse: f64,
+    /// Extremity error: distance between the curve's lateral deflection at the tip and the
+    /// true tip's, metres.
+    pub ee: f64,
+}
+
+/// The errors of `curve` against `truth`.
+pub fn curve_error(curve: &Curve, truth: &Truth, g: &LinkGeometry) -> CurveError {
+    let n = truth.deflection.len().max(1) as f64;
+    let sq: f64 = truth
+        .deflection
+        .iter()
+        .map(|d| {
+            let (x, y) = curve.at(d.s);
+            (x - d.x).powi(2) + (y - d.y).powi(2)
+        })
+        .sum();
+    let (tx, ty) = curve.at(g.length);
+    CurveError {
+        rmse: (sq / n).sqrt(),
+        ee: (tx - truth.tip.x).hypot(ty - truth.tip.y),
+    }
+}
+
+/// One row of the bending table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BendingRow {
+    /// Estimator name.
+    pub method: String,
+    /// Frames scored.
+    pub frames: usize,
+    /// Mean over frames of the per-frame RMSE, metres.
+    pub rmse_m: f64,
+    /// Mean over frames of the extremity error, metres.
+    pub ee_m: f64,
+    /// 95th percentile of the per-frame RMSE, metres.
+    pub rmse_p95_m: f64,
+    /// Median time per frame of the estimate (features to curve), seconds.
+    pub time_s: f64,
+}
+
+impl BendingRow {
+    /// The row from per-frame errors and times.
+    pub fn new(method: &str, errors: &[CurveError], times: &mut [f64]) -> Self {
+        let n = errors.len().max(1) as f64;
+        let mut r: Vec<f64> = errors.iter().map(|e| e.rmse).collect();
+        r.sort_by(f64::total_cmp);
+        Self {
+            method: method.to_string(),
+            frames: errors.len(),
+            rmse_m: errors.iter().map(|e| e.rmse).sum::<f64>() / n,
+            ee_m: errors.iter().map(|e| e.ee).sum::<f64>() / n,
+            rmse_p95_m: percentile(&r, 0.95),
+            time_s: median(times),
+        }
+    }
+}
+
+/// Median of `v` (sorted in place); NaN when empty.
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    percentile(v, 0.5)
+}
+
+/// The `q` quantile of sorted `v` (nearest rank); NaN when empty.
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[k - 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::curve::CurveKind;
+    use crate::recording::truth::{ContactTruth, StationDeflection, Tip};
+
+    #[test]
+    fn errors_of_a_known_offset() {
+        let g = LinkGeometry::default();
+        let truth = Truth {
+            seq: 0,
+            t_ns: 0,
+            deflection: g
+                .rings
+                .iter()
+                .map(|r| StationDeflection {
+                    ring: r.index,
+                    s: r.station(),
+                    x: 0.0,
+                    y: 0.0,
+                })
+                .collect(),
+            tip: Tip {
+                x: 0.003,
+                y: 0.004,
+                z: g.length,
+                rotation: 0.0,
+            },
+            contact: ContactTruth::NONE,
+            centreline: Vec::new(),
+            bend: None,
+            visibility: Vec::new(),
+        };
+        // A constant 1 mm sideways offset everywhere.
+        let mut c = Curve::zero(CurveKind::Quadratic);
+        c.x[0] = 0.001;
+        let e = curve_error(&c, &truth, &g);
+        assert!((e.rmse - 0.001).abs() < 1e-15);
+        assert!((e.ee - (0.002f64).hypot(0.004)).abs() < 1e-15);
+        assert_eq!(percentile(&[1.0, 2.0, 3.0, 4.0], 0.5), 2.0);
+    }
+}

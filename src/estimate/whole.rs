@@ -1,0 +1,357 @@
+//! inflink's whole-link bending estimator.
+//!
+//! Where the paper's estimators look at one region per ring and fit a free quadratic through
+//! the rings the camera resolves (which on the stereo rig stops well short of the tip, so the
+//! quadratic extrapolates), this one uses everything both eyes see:
+//!
+//! - a ring network per combination of eyes that see the ring (both, or only one), taking both
+//!   edge polygons of the ring in each eye (area and centroid of the outer and of the inner
+//!   edge) and the ring's station, giving the deflection `(x, y)` there;
+//! - a cap network from the two cap markers (area and centroid in each eye) giving the tip
+//!   `(x, y, z)` and the twist;
+//! - a fit of a curve clamped at the base (`a s^2 + b s^3 + c s^4` per axis: zero deflection
+//!   and slope where the link is held) through the ring estimates and the tip, so that stations
+//!   the camera cannot resolve are interpolated between the last ring seen and the tip.
+//!
+//! Hidden markers simply drop out: the curve is fitted to what is there, and the estimate says
+//! how many rings and whether the cap went into it.
+
+use super::curve::{Curve, CurveKind};
+use super::dataset::Dataset;
+use super::lm::{Samples, TrainParams, TrainReport, train_best};
+use super::mlp::Mlp;
+use crate::camera::{Calibration, EyeCalibration};
+use crate::geometry::LinkGeometry;
+use crate::vision::{EyeMarkers, Found};
+use serde::{Deserialize, Serialize};
+
+/// Which eyes must see a marker for a network to use it (bit `e` for eye `e`).
+pub type EyeMask = u8;
+
+/// A network for markers seen by a given set of eyes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaskedNet {
+    /// The eyes whose features are its inputs.
+    pub eyes: EyeMask,
+    /// The network.
+    pub mlp: Mlp,
+    /// Its training runs.
+    pub runs: Vec<TrainReport>,
+}
+
+/// The whole-link estimator's trained parts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WholeLink {
+    /// Ring networks, most eyes first.
+    pub rings: Vec<MaskedNet>,
+    /// Cap networks, most eyes first.
+    pub cap: Vec<MaskedNet>,
+    /// Weight of the tip point in the curve fit, relative to a ring's.
+    pub tip_weight: f64,
+    /// The curve family fitted.
+    pub curve: CurveKind,
+}
+
+/// What the whole-link estimator says of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WholeEstimate {
+    /// The bending curve.
+    pub curve: Curve,
+    /// Tip `(x, y, z)` and twist, when a cap network could run.
+    pub tip: Option<[f64; 4]>,
+    /// Rings that went into the curve.
+    pub rings_used: usize,
+}
+
+/// Hidden units of each whole-link network.
+pub const HIDDEN: usize = 10;
+/// Most training epochs of each whole-link network.
+pub const EPOCHS: usize = 150;
+
+/// Inputs per eye of a ring: outer and inner edge, each area and centroid.
+const RING_PER_EYE: usize = 6;
+/// Inputs per eye of the cap: two markers, each area and centroid.
+const CAP_PER_EYE: usize = 6;
+/// Geometric cap inputs: midpoint `(x, y)` and twist.
+const CAP_GEOMETRIC: usize = 3;
+
+/// The eye masks to train for `eyes` eyes: all of them, then each alone.
+fn masks(eyes: usize) -> Vec<EyeMask> {
+    let all = ((1u16 << eyes) - 1) as EyeMask;
+    let mut m = vec![all];
+    if eyes > 1 {
+        m.extend((0..eyes).map(|e| 1 << e));
+    }
+    m
+}
+
+/// The eyes that see ring `i` whole.
+fn ring_eyes(eyes: &[EyeMarkers], i: usize) -> EyeMask {
+    eyes.iter().enumerate().fold(0, |m, (e, em)| {
+        let o = &em.rings[i];
+        if o.found == Found::Visible && o.outer_edge.is_some() && o.inner_edge.is_some() {
+            m | 1 << e
+        } else {
+            m
+        }
+    })
+}
+
+/// The eyes that see both cap markers.
+fn cap_eyes(eyes: &[EyeMarkers]) -> EyeMask {
+    eyes.iter().enumerate().fold(0, |m, (e, em)| {
+        if em.cap.len() >= 2
+            && em
+                .cap
+                .iter()
+                .all(|c| c.found == Found::Visible && c.blob.is_some())
+        {
+            m | 1 << e
+        } else {
+            m
+        }
+    })
+}
+
+fn ring_inputs(eyes: &[EyeMarkers], g: &LinkGeometry, i: usize, mask: EyeMask, out: &mut Vec<f64>) {
+    out.clear();
+    for (e, em) in eyes.iter().enumerate() {
+        if mask & (1 << e) == 0 {
+            continue;
+        }
+        let o = &em.rings[i];
+        for f in [o.outer_edge, o.inner_edge].into_iter().flatten() {
+            out.extend_from_slice(&[f.area.sqrt(), f.centroid_px.0, f.centroid_px.1]);
+        }
+    }
+    out.push(g.rings[i].station());
+}
+
+/// The cap network's inputs: the geometric cap (midpoint and twist of the markers' rays cut at
+/// the rest tip plane, see [`cap_geometry`]), then each marker's area and centroid per eye.
+fn cap_inputs(
+    cal: &Calibration,
+    g: &LinkGeometry,
+    eyes: &[EyeMarkers],
+    mask: EyeMask,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    let mut geo = [(0.0, 0.0, 0.0); 2];
+    let mut n = 0;
+    for (e, em) in eyes.iter().enumerate() {
+        if mask & (1 << e) == 0 {
+            continue;
+        }
+        if let Some(c) = cal.eyes.get(e).and_then(|eye| {
+            cap_geometry(
+                std::slice::from_ref(eye),
+                std::slice::from_ref(em),
+                g.length,
+            )
+        }) {
+            geo[n.min(1)] = c;
+            n += 1;
+        }
+        for c in em.cap.iter().take(2) {
+            let f = c.blob.expect("checked visible");
+            out.extend_from_slice(&[f.area.sqrt(), f.centroid_px.0, f.centroid_px.1]);
+        }
+    }
+    let k = n.max(1) as f64;
+    let sum = geo
+        .iter()
+        .take(n)
+        .fold((0.0, 0.0, 0.0), |a, c| (a.0 + c.0, a.1 + c.1, a.2 + c.2));
+    out.extend_from_slice(&[sum.0 / k, sum.1 / k, sum.2 / k]);
+}
+
+impl WholeLink {
+    /// Trains the ring and cap networks on `ds`: one network of [`HIDDEN`] units each, errors
+    /// measured on mapped targets (the tip's position and twist differ in units, and every
+    /// output must count), at most [`EPOCHS`] epochs (fewer if `params` says so), otherwise
+    /// `trainlm`'s rules and `params`' division ratios.
+    pub fn train(
+        ds: &Dataset,
+        params: &TrainParams,
+        seed: u64,
+        threads: usize,
+        progress: &(dyn Fn() + Sync),
+    ) -> Self {
+        let g = &ds.geometry;
+        let eyes = ds.calibration.eyes.len();
+        let params = &TrainParams {
+            normalized: true,
+            epochs: params.epochs.min(EPOCHS),
+            ..*params
+        };
+        let (hidden, restarts) = (HIDDEN..=HIDDEN, 1);
+        let mut x = Vec::new();
+        let mut rings = Vec::new();
+        let mut cap = Vec::new();
+        for mask in masks(eyes) {
+            let n = mask.count_ones() as usize;
+            let mut s = Samples::new(n * RING_PER_EYE + 1, 2);
+            let mut c = Samples::new(n * CAP_PER_EYE + CAP_GEOMETRIC, 4);
+            for f in &ds.frames {
+                for (i, d) in f.truth.deflection.iter().enumerate().take(g.rings.len()) {
+                    // A one-eye network learns from every ring that eye sees, so that it is
+                    // ready when the other eye loses the ring.
+                    if ring_eyes(&f.eyes, i) & mask == mask {
+                        ring_inputs(&f.eyes, g, i, mask, &mut x);
+                        s.push(&x, &[d.x, d.y]);
+                    }
+                }
+                if cap_eyes(&f.eyes) & mask == mask {
+                    cap_inputs(&ds.calibration, g, &f.eyes, mask, &mut x);
+                    let t = &f.truth.tip;
+                    c.push(&x, &[t.x, t.y, t.z, t.rotation]);
+                }
+            }
+            let seed = seed ^ u64::from(mask) << 40;
+            if s.len() >= 10 {
+                let (mlp, runs) = train_best(
+                    &s,
+                    hidden.clone(),
+                    restarts,
+                    params,
+                    seed,
+                    threads,
+                    progress,
+                );
+                rings.push(MaskedNet {
+                    eyes: mask,
+                    mlp,
+                    runs,
+                });
+            }
+            if c.len() >= 10 {
+                let (mlp, runs) = train_best(
+                    &c,
+                    hidden.clone(),
+                    restarts,
+                    params,
+                    seed ^ 1,
+                    threads,
+                    progress,
+                );
+                cap.push(MaskedNet {
+                    eyes: mask,
+                    mlp,
+                    runs,
+                });
+            }
+        }
+        Self {
+            rings,
+            cap,
+            // The cap dots are a few pixels across: their centroids place the tip to about a
+            // millimetre, while the rings, extrapolated along the cantilever family, do better.
+            tip_weight: 0.0,
+            curve: CurveKind::Cantilever { length: g.length },
+        }
+    }
+
+    /// The number of trainings [`WholeLink::train`] runs, for progress bars.
+    pub fn trainings(eyes: usize) -> usize {
+        2 * masks(eyes).len()
+    }
+
+    /// The estimate for one frame; `x`, `y`, `scratch` and `pts` are reused buffers.
+    pub fn estimate(
+        &self,
+        cal: &Calibration,
+        eyes: &[EyeMarkers],
+        g: &LinkGeometry,
+        buf: &mut Scratch,
+    ) -> WholeEstimate {
+        buf.pts.clear();
+        let mut used = 0;
+        for i in 0..g.rings.len() {
+            let seen = ring_eyes(eyes, i);
+            let Some(net) = self.rings.iter().find(|n| seen & n.eyes == n.eyes) else {
+                continue;
+            };
+            ring_inputs(eyes, g, i, net.eyes, &mut buf.x);
+            net.mlp.eval(&buf.x, &mut buf.y[..2], &mut buf.scratch);
+            buf.pts
+                .push((g.rings[i].station(), buf.y[0], buf.y[1], 1.0));
+            used += 1;
+        }
+        let seen = cap_eyes(eyes);
+        let tip = self
+            .cap
+            .iter()
+            .find(|n| seen & n.eyes == n.eyes)
+            .map(|net| {
+                cap_inputs(cal, g, eyes, net.eyes, &mut buf.x);
+                net.mlp.eval(&buf.x, &mut buf.y[..4], &mut buf.scratch);
+                [buf.y[0], buf.y[1], buf.y[2], buf.y[3]]
+            });
+        if let Some(t) = tip.filter(|_| self.tip_weight > 0.0) {
+            buf.pts.push((g.length, t[0], t[1], self.tip_weight));
+        }
+        WholeEstimate {
+            curve: Curve::fit(self.curve, &buf.pts),
+            tip,
+            rings_used: used,
+        }
+    }
+}
+
+/// Where the ray through pixel `px` of `eye` meets the plane `z = z`, link frame.
+fn ray_at_z(eye: &EyeCalibration, px: (f64, f64), z: f64) -> Option<(f64, f64)> {
+    let d = eye.ray(px.0, px.1);
+    // Camera axes to link axes: y flips.
+    let (dx, dy, dz) = (d[0], -d[1], d[2]);
+    if dz <= 1e-6 {
+        return None;
+    }
+    let t = (z - eye.position[2]) / dz;
+    Some((eye.position[0] + t * dx, eye.position[1] + t * dy))
+}
+
+/// The cap seen geometrically: each marker's ray from each eye that sees both, cut with the
+/// plane `z = z`, averaged over eyes; returns the markers' midpoint `(x, y)` and the twist of
+/// the line through them (radians, about `+z`, 0 when marker 1 is at `-x` of marker 2).
+pub fn cap_geometry(
+    cal: &[EyeCalibration],
+    eyes: &[EyeMarkers],
+    z: f64,
+) -> Option<(f64, f64, f64)> {
+    let mut sum = [(0.0, 0.0), (0.0, 0.0)];
+    let mut n = 0.0;
+    for (e, em) in eyes.iter().enumerate() {
+        if cap_eyes(std::slice::from_ref(em)) == 0 {
+            continue;
+        }
+        let eye = cal.get(e)?;
+        let mut p = [(0.0, 0.0); 2];
+        for (k, c) in em.cap.iter().take(2).enumerate() {
+            p[k] = ray_at_z(eye, c.blob?.centroid_px, z)?;
+        }
+        for k in 0..2 {
+            sum[k].0 += p[k].0;
+            sum[k].1 += p[k].1;
+        }
+        n += 1.0;
+    }
+    if n == 0.0 {
+        return None;
+    }
+    let (a, b) = ((sum[0].0 / n, sum[0].1 / n), (sum[1].0 / n, sum[1].1 / n));
+    Some((
+        0.5 * (a.0 + b.0),
+        0.5 * (a.1 + b.1),
+        (b.1 - a.1).atan2(b.0 - a.0),
+    ))
+}
+
+/// Reusable buffers of [`WholeLink::estimate`].
+#[derive(Debug, Clone, Default)]
+pub struct Scratch {
+    x: Vec<f64>,
+    y: [f64; 4],
+    scratch: Vec<f64>,
+    pts: Vec<(f64, f64, f64, f64)>,
+}

@@ -1,0 +1,161 @@
+//! Estimation: trained on some bundled recordings, scored on another; model file and data
+//! errors.
+
+use inflink::estimate::TrainParams;
+use inflink::estimate::dataset::{Dataset, DatasetError};
+use inflink::estimate::eval::curve_error;
+use inflink::estimate::model::{CameraKey, Model, ModelError, TrainOptions};
+use inflink::estimate::paper::PaperNet;
+use inflink::estimate::whole::Scratch;
+use inflink::recording::{Item, RecordingReader, RecordingWriter, WriterOptions};
+use std::path::PathBuf;
+
+fn rec(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name)
+}
+
+fn quick() -> TrainOptions {
+    TrainOptions {
+        seed: 3,
+        hidden_max: 3,
+        restarts: 1,
+        params: TrainParams {
+            epochs: 40,
+            ..TrainParams::default()
+        },
+        threads: 2,
+    }
+}
+
+#[test]
+fn estimators_trained_on_two_recordings_score_on_a_third_and_inflinks_beats_the_paper() {
+    let train = Dataset::load(
+        &[rec("stereo-multi.mcap"), rec("stereo-rest.mcap")],
+        None,
+        &mut || {},
+    )
+    .unwrap();
+    assert_eq!(train.frames.len(), 60);
+    let model = Model::train(&train, &quick(), &|| {}).unwrap();
+    assert_eq!(model.nets.len(), 3);
+    // Written and read back, the model is the same.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.json");
+    std::fs::write(&path, serde_json::to_string(&model).unwrap()).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back, model);
+    let test = Dataset::load(&[rec("stereo-bend.mcap")], None, &mut || {}).unwrap();
+    back.check_camera(&CameraKey::of(&test), &path).unwrap();
+    let g = &test.geometry;
+    let mean = |f: &mut dyn FnMut(usize) -> f64| {
+        (0..test.frames.len()).map(f).sum::<f64>() / test.frames.len() as f64
+    };
+    let mut pts = Vec::new();
+    let mut sc = Vec::new();
+    let bound = mean(&mut |i| {
+        let c = back.empirical[0].estimate(&test.frames[i].eyes, g, &mut pts);
+        curve_error(&c, &test.frames[i].truth, g).rmse
+    });
+    let stereo = back.net(PaperNet::Stereo).unwrap();
+    let nn = mean(&mut |i| {
+        let c = stereo
+            .net
+            .estimate(&stereo.mlp, &test.frames[i].eyes, g, &mut sc, &mut pts);
+        curve_error(&c, &test.frames[i].truth, g).rmse
+    });
+    let mut buf = Scratch::default();
+    let (ours, ee) = {
+        let mut ee = 0.0;
+        let r = mean(&mut |i| {
+            let e = back
+                .whole
+                .estimate(&test.calibration, &test.frames[i].eyes, g, &mut buf);
+            let c = curve_error(&e.curve, &test.frames[i].truth, g);
+            ee += c.ee;
+            c.rmse
+        });
+        (r, ee / test.frames.len() as f64)
+    };
+    // The bend recording sweeps the tip to 60 mm and back in one plane the training never
+    // held still in: a fair held-out test even at this tiny training size.
+    assert!(bound.is_finite() && nn.is_finite());
+    assert!(ours < 1e-3 && ee < 3e-3, "inflink RMSE {ours} EE {ee}");
+    assert!(
+        ours < bound && ours < nn,
+        "inflink {ours}, Bound {bound}, NN Stereo {nn}"
+    );
+}
+
+#[test]
+fn bad_model_files_and_data_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("m.json");
+    std::fs::write(&p, "{\"format\":\"inflink.model\",\"version\":99}").unwrap();
+    let e = Model::load(&p).unwrap_err();
+    assert!(matches!(e, ModelError::Version { found: 99, .. }), "{e}");
+    assert!(e.to_string().contains("m.json") && e.to_string().contains("version 99"));
+    std::fs::write(&p, "not json").unwrap();
+    assert!(matches!(
+        Model::load(&p).unwrap_err(),
+        ModelError::Corrupt { .. }
+    ));
+    std::fs::write(&p, "{\"format\":\"something else\",\"version\":1}").unwrap();
+    assert!(
+        Model::load(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("not an inflink model")
+    );
+    // A model for the stereo rig refuses the mono camera's frames.
+    let stereo = Dataset::load(&[rec("stereo-rest.mcap")], None, &mut || {}).unwrap();
+    let mono = Dataset::load(&[rec("mono-bend.mcap")], None, &mut || {}).unwrap();
+    let mut o = quick();
+    o.params.epochs = 2;
+    o.hidden_max = 1;
+    let m = Model::train(&stereo, &o, &|| {}).unwrap();
+    let e = m
+        .check_camera(&CameraKey::of(&mono), &p)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("y8i") && e.contains("rgb24"), "{e}");
+    // Recordings of two cameras cannot be mixed.
+    let e = Dataset::load(
+        &[rec("stereo-rest.mcap"), rec("mono-bend.mcap")],
+        None,
+        &mut || {},
+    )
+    .unwrap_err();
+    assert!(matches!(e, DatasetError::Mismatch { .. }) && e.to_string().contains("mono-bend"));
+}
+
+#[test]
+fn a_recording_without_truth_is_refused_by_name() {
+    let mut r = RecordingReader::open(rec("stereo-rest.mcap")).unwrap();
+    let h = r.header().clone();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("no-truth.mcap");
+    let mut w = RecordingWriter::new(
+        std::fs::File::create(&path).unwrap(),
+        &h,
+        WriterOptions::default(),
+    )
+    .unwrap();
+    while let Some(item) = r.next_item().unwrap() {
+        if let Item::Frame(f) = item {
+            w.write_frame(&f).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let e = Dataset::load(&[path], None, &mut || {}).unwrap_err();
+    assert!(matches!(e, DatasetError::NoTruth { .. }), "{e}");
+    assert!(e.to_string().contains("no-truth.mcap") && e.to_string().contains("no ground truth"));
+    // And through the command line, as a user meets it.
+    let (ok, _, err) =
+        crate::util::run(&["eval", dir.path().join("no-truth.mcap").to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("no-truth.mcap") && err.contains("no ground truth"),
+        "{err}"
+    );
+}
