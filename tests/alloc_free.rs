@@ -101,3 +101,62 @@ fn no_allocation_per_frame_after_the_first() {
         );
     }
 }
+
+#[test]
+fn estimation_allocates_nothing_per_frame_after_the_first() {
+    use inflink::estimate::TrainParams;
+    use inflink::estimate::contact::ContactScratch;
+    use inflink::estimate::dataset::Dataset;
+    use inflink::estimate::model::{Model, TrainOptions};
+    use inflink::estimate::whole::Scratch;
+    let rec = |n: &str| {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("recordings")
+            .join(n)
+    };
+    let train = Dataset::load(&[rec("stereo-multi.mcap")], None, &mut || {}).unwrap();
+    let o = TrainOptions {
+        seed: 1,
+        hidden_max: 2,
+        restarts: 1,
+        params: TrainParams {
+            epochs: 5,
+            ..TrainParams::default()
+        },
+        threads: 1,
+    };
+    let model = Model::train(&train, &o, &|| {}).unwrap();
+    let test = Dataset::load(&[rec("stereo-contact.mcap")], None, &mut || {}).unwrap();
+    let (g, cal) = (&test.geometry, &test.calibration);
+    let (mut buf, mut sc, mut pts, mut scratch) = (
+        Scratch::default(),
+        ContactScratch::default(),
+        Vec::new(),
+        Vec::new(),
+    );
+    let mut all = |count: &mut usize| {
+        for f in &test.frames {
+            let e = model.whole.estimate(cal, &f.eyes, g, &mut buf);
+            *count += e.rings_used;
+            for rule in &model.contact {
+                *count += usize::from(rule.estimate(&cal.eyes, &f.eyes, g, &mut sc).detected);
+            }
+            for emp in &model.empirical {
+                emp.estimate(&f.eyes, g, &mut pts);
+            }
+            for t in &model.nets {
+                t.net.estimate(&t.mlp, &f.eyes, g, &mut scratch, &mut pts);
+            }
+        }
+    };
+    let mut used = 0;
+    all(&mut used);
+    assert!(used > 0);
+    let n = allocations(|| all(&mut used));
+    assert_eq!(
+        n,
+        0,
+        "{n} allocations estimating {} frames",
+        test.frames.len()
+    );
+}

@@ -4,7 +4,7 @@ use anyhow::bail;
 use clap::Args;
 use inflink::estimate::curve::Curve;
 use inflink::estimate::dataset::Dataset;
-use inflink::estimate::eval::{BendingRow, CurveError, curve_error};
+use inflink::estimate::eval::{BendingRow, ContactRow, CurveError, curve_error};
 use inflink::estimate::model::{CameraKey, Model};
 use inflink::frame::PixelLayout;
 use std::path::{Path, PathBuf};
@@ -103,12 +103,26 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             .estimate(&ds.calibration, &ds.frames[i].eyes, g, &mut buf)
             .curve
     }));
+    let mut contact_rows = Vec::new();
+    let mut sc = inflink::estimate::contact::ContactScratch::default();
+    for (rule, name) in model.contact.iter().zip(["Algorithm 2", "inflink"]) {
+        let mut pairs = Vec::with_capacity(ds.frames.len());
+        let mut times = Vec::with_capacity(ds.frames.len());
+        for f in &ds.frames {
+            let t0 = Instant::now();
+            let e = rule.estimate(&ds.calibration.eyes, &f.eyes, g, &mut sc);
+            times.push(t0.elapsed().as_secs_f64());
+            pairs.push((e, f.truth.contact));
+        }
+        contact_rows.push(ContactRow::new(name, &pairs, &mut times));
+    }
     if a.json {
         let v = serde_json::json!({
             "recordings": a.recordings,
             "model": path,
             "frames": ds.frames.len(),
             "bending": rows,
+            "contact": contact_rows,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -134,6 +148,29 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             r.rmse_m,
             r.ee_m,
             r.rmse_p95_m,
+            r.time_s
+        );
+    }
+    outln!("");
+    outln!(
+        "{:<12} {:>9} {:>14} {:>15} {:>10} {:>8} {:>14}",
+        "contact",
+        "contacts",
+        "location (m)",
+        "direction (deg)",
+        "precision",
+        "recall",
+        "time/frame (s)"
+    );
+    for r in &contact_rows {
+        outln!(
+            "{:<12} {:>9} {:>14.4e} {:>15.2} {:>10.3} {:>8.3} {:>14.3e}",
+            r.method,
+            r.contacts,
+            r.location_m,
+            r.direction_rad.to_degrees(),
+            r.precision,
+            r.recall,
             r.time_s
         );
     }

@@ -125,3 +125,62 @@ mod tests {
         assert_eq!(percentile(&[1.0, 2.0, 3.0, 4.0], 0.5), 2.0);
     }
 }
+
+/// One row of the contact table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ContactRow {
+    /// Rule name.
+    pub method: String,
+    /// Frames with a true contact.
+    pub contacts: usize,
+    /// Mean distance along the link between estimated and true contact, over true contacts
+    /// that were detected, metres.
+    pub location_m: f64,
+    /// Mean angle between estimated and true direction over the same frames, radians.
+    pub direction_rad: f64,
+    /// Reported contacts that were real.
+    pub precision: f64,
+    /// Real contacts that were reported.
+    pub recall: f64,
+    /// Median time per frame, seconds.
+    pub time_s: f64,
+}
+
+impl ContactRow {
+    /// The row from per-frame `(estimate, truth)` pairs and times.
+    pub fn new(
+        method: &str,
+        pairs: &[(
+            super::contact::ContactEstimate,
+            crate::recording::truth::ContactTruth,
+        )],
+        times: &mut [f64],
+    ) -> Self {
+        let tp: Vec<_> = pairs
+            .iter()
+            .filter(|(e, t)| e.detected && t.present)
+            .collect();
+        let reported = pairs.iter().filter(|(e, _)| e.detected).count();
+        let real = pairs.iter().filter(|(_, t)| t.present).count();
+        let n = tp.len().max(1) as f64;
+        Self {
+            method: method.to_string(),
+            contacts: real,
+            location_m: tp
+                .iter()
+                .map(|(e, t)| (e.s - t.s.unwrap_or(f64::NAN)).abs())
+                .sum::<f64>()
+                / n,
+            direction_rad: tp
+                .iter()
+                .map(|(e, t)| {
+                    super::contact::angle_between(e.direction, t.direction.unwrap_or(f64::NAN))
+                })
+                .sum::<f64>()
+                / n,
+            precision: tp.len() as f64 / reported.max(1) as f64,
+            recall: tp.len() as f64 / real.max(1) as f64,
+            time_s: median(times),
+        }
+    }
+}

@@ -5,6 +5,7 @@
 //! [`crate::vision::EyeMarkers`] of each eye. Conventions are the link frame's
 //! (shared/design.md section 5): metres, radians, deflection `(x, y)` at each ring's station.
 
+pub mod contact;
 pub mod curve;
 pub mod dataset;
 pub mod eval;

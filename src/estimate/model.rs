@@ -1,5 +1,6 @@
 //! The model file: every trained estimator for one camera and link, with how it was trained.
 
+use super::contact::{ContactRule, Rule};
 use super::dataset::Dataset;
 use super::lm::{TrainParams, TrainReport};
 use super::mlp::Mlp;
@@ -87,6 +88,8 @@ pub struct Model {
     pub nets: Vec<TrainedNet>,
     /// inflink's whole-link estimator.
     pub whole: WholeLink,
+    /// The contact rules: the paper's, then inflink's.
+    pub contact: Vec<ContactRule>,
     /// How it was made.
     pub provenance: Provenance,
 }
@@ -253,6 +256,10 @@ impl Model {
             nets.push(TrainedNet { net, mlp, runs });
         }
         let whole = WholeLink::train(ds, &o.params, o.seed, o.threads, progress);
+        let contact = [Rule::Paper, Rule::Inflink]
+            .into_iter()
+            .map(|r| ContactRule::calibrate(ds, r))
+            .collect();
         Ok(Self {
             format: MODEL_FORMAT.to_string(),
             version: MODEL_VERSION,
@@ -260,6 +267,7 @@ impl Model {
             empirical,
             nets,
             whole,
+            contact,
             provenance: Provenance {
                 files: ds.files.clone(),
                 frames: ds.frames.len(),

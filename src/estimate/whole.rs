@@ -68,6 +68,11 @@ pub const HIDDEN: usize = 10;
 /// Most training epochs of each whole-link network.
 pub const EPOCHS: usize = 150;
 
+/// A ring estimate further than this from the curve through the others may be an outlier, m.
+const OUTLIER_FLOOR: f64 = 1e-4;
+/// ... when it is also this many times the median distance.
+const OUTLIER_RATIO: f64 = 4.0;
+
 /// Inputs per eye of a ring: outer and inner edge, each area and centroid.
 const RING_PER_EYE: usize = 6;
 /// Inputs per eye of the cap: two markers, each area and centroid.
@@ -291,8 +296,37 @@ impl WholeLink {
         if let Some(t) = tip.filter(|_| self.tip_weight > 0.0) {
             buf.pts.push((g.length, t[0], t[1], self.tip_weight));
         }
+        // A contact's dent moves its ring's edges as a bend would not: a ring far off the curve
+        // through the others is dropped (at most two), and the curve fitted again.
+        let mut curve = Curve::fit(self.curve, &buf.pts);
+        for _ in 0..2 {
+            if buf.pts.len() <= 4 {
+                break;
+            }
+            buf.res.clear();
+            buf.res.extend(buf.pts.iter().map(|p| {
+                let (x, y) = curve.at(p.0);
+                (x - p.1).hypot(y - p.2)
+            }));
+            let (worst, &r) = buf
+                .res
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .expect("points");
+            buf.sorted.clear();
+            buf.sorted.extend_from_slice(&buf.res);
+            buf.sorted.sort_by(f64::total_cmp);
+            let median = buf.sorted[buf.sorted.len() / 2];
+            if r <= OUTLIER_FLOOR.max(OUTLIER_RATIO * median) {
+                break;
+            }
+            buf.pts.swap_remove(worst);
+            used -= 1;
+            curve = Curve::fit(self.curve, &buf.pts);
+        }
         WholeEstimate {
-            curve: Curve::fit(self.curve, &buf.pts),
+            curve,
             tip,
             rings_used: used,
         }
@@ -354,4 +388,6 @@ pub struct Scratch {
     y: [f64; 4],
     scratch: Vec<f64>,
     pts: Vec<(f64, f64, f64, f64)>,
+    res: Vec<f64>,
+    sorted: Vec<f64>,
 }

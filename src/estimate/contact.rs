@@ -1,0 +1,358 @@
+//! Contact: the paper's rule (its Algorithm 2) and inflink's refinement of it.
+//!
+//! A ring edge seen end-on is a circle; a contact dents the wall and flattens the edge along the
+//! contact's direction. The paper takes, for every boundary, the ratio of its principal moments,
+//! puts the contact at the boundary where the ratio peaks, along that boundary's minor axis,
+//! turned by pi when that points the way the boundary's centroid moved from rest (the dent
+//! pushes the centroid away from itself).
+//!
+//! Two corrections are needed before any of that works on the stereo rig, and both rules make
+//! them: the eyes are binned 2:1 vertically, so the moments are first scaled back to square
+//! pixels (`x' = x`, `y' = (fx/fy) y` multiplies `mu20`, `mu11`, `mu02` by `k`, `k^2`, `k^3`);
+//! and image directions become link azimuths with `y` flipped (link `y` is up).
+//!
+//! inflink's rule differs in three ways: each boundary's ratio is taken relative to the ratio
+//! that boundary has without contact (off-axis eyes see even a round ring as an ellipse, and
+//! near rings more so), the peak's position is interpolated between boundaries with a parabola
+//! through it and its neighbours (a contact between two rings dents both), and a contact is
+//! only reported when the peak stands out by more than a threshold learned from the training
+//! data, with a confidence growing with the margin.
+
+use super::dataset::Dataset;
+use super::paper::{Empirical, Variant};
+use crate::camera::EyeCalibration;
+use crate::geometry::LinkGeometry;
+use crate::vision::{EyeMarkers, Features, Found};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+
+/// A contact estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ContactEstimate {
+    /// Whether a contact is reported.
+    pub detected: bool,
+    /// Arc length of the contact, metres.
+    pub s: f64,
+    /// Azimuth of the outward normal at the contact, radians in `[0, 2 pi)`.
+    pub direction: f64,
+    /// How sure, in `[0, 1]`.
+    pub confidence: f64,
+    /// The peak's strength (the score compared with the threshold).
+    pub strength: f64,
+}
+
+/// Shape of one boundary in square pixels: the ratio of the smaller to the larger principal
+/// moment (1 for a circle) and the minor axis' direction in the image (from `+u` towards
+/// `+v`).
+pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
+    let k = eye.fx / eye.fy;
+    let (s, c) = f.angle1.sin_cos();
+    let (m20, m02, m11) = (
+        f.i1 * c * c + f.i2 * s * s,
+        f.i1 * s * s + f.i2 * c * c,
+        (f.i1 - f.i2) * s * c,
+    );
+    let (a, b, d) = (k * m20, k * k * m11, k * k * k * m02);
+    let mean = 0.5 * (a + d);
+    let r = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    let (l1, l2) = (mean + r, (mean - r).max(0.0));
+    let major = 0.5 * (2.0 * b).atan2(a - d);
+    (if l1 > 0.0 { l2 / l1 } else { 1.0 }, major + PI / 2.0)
+}
+
+/// The boundaries of one eye: `(boundary id, arc length, features)` for each whole ring's
+/// outer and inner edge.
+fn boundaries<'a>(
+    eye: &'a EyeMarkers,
+    g: &'a LinkGeometry,
+) -> impl Iterator<Item = (usize, f64, &'a Features)> + 'a {
+    eye.rings
+        .iter()
+        .zip(&g.rings)
+        .enumerate()
+        .filter(|(_, (o, _))| o.found == Found::Visible)
+        .flat_map(|(i, (o, r))| {
+            [
+                (2 * i, r.start, o.outer_edge.as_ref()),
+                (2 * i + 1, r.end, o.inner_edge.as_ref()),
+            ]
+            .into_iter()
+            .filter_map(|(id, s, f)| Some((id, s, f?)))
+        })
+}
+
+/// Which rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Rule {
+    /// The paper's Algorithm 2.
+    Paper,
+    /// inflink's: rest-relative ratios, interpolated peak.
+    Inflink,
+}
+
+/// A calibrated contact rule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ContactRule {
+    /// Which rule.
+    pub rule: Rule,
+    /// Per eye and boundary id, the mean ratio without contact (1 for the paper's rule).
+    pub rest_ratio: Vec<Vec<f64>>,
+    /// Per eye and boundary id, the rest centroid (pixels) the direction test compares with.
+    pub rest_centroid: Vec<Vec<Option<(f64, f64)>>>,
+    /// Strength above which a contact is reported.
+    pub threshold: f64,
+    /// Strength spread for the confidence: `confidence = 1 - exp(-(strength - threshold) / spread)`.
+    pub spread: f64,
+}
+
+/// Scratch space for one estimate: the strength profile `(s, strength, eye, boundary id)`.
+#[derive(Debug, Clone, Default)]
+pub struct ContactScratch {
+    profile: Vec<(f64, f64, usize, usize)>,
+}
+
+impl ContactRule {
+    /// Calibrates a rule on frames with truth: rest ratios from the frames without contact,
+    /// rest centroids from the boundary method's calibration, and the threshold that best
+    /// separates frames with and without contact (most correct decisions).
+    pub fn calibrate(ds: &Dataset, rule: Rule) -> Self {
+        let g = &ds.geometry;
+        let ids = 2 * g.rings.len();
+        let eyes = ds.calibration.eyes.len();
+        let bound = Empirical::calibrate(ds, Variant::Bound);
+        let rest_centroid = bound
+            .eyes
+            .iter()
+            .map(|e| {
+                // Boundary 2i (outer edge) and 2i + 1 (inner) are the method's points 4i, 4i + 1.
+                (0..ids)
+                    .map(|id| e.rest.get(4 * (id / 2) + id % 2).copied().flatten())
+                    .collect()
+            })
+            .collect();
+        let mut rest_ratio = vec![vec![1.0; ids]; eyes];
+        if rule == Rule::Inflink {
+            let mut sum = vec![vec![(0.0, 0usize); ids]; eyes];
+            for f in ds.frames.iter().filter(|f| !f.truth.contact.present) {
+                for (e, m) in f.eyes.iter().enumerate() {
+                    for (id, _, feat) in boundaries(m, g) {
+                        let (r, _) = unbinned_shape(feat, &ds.calibration.eyes[e]);
+                        sum[e][id].0 += r;
+                        sum[e][id].1 += 1;
+                    }
+                }
+            }
+            for e in 0..eyes {
+                for id in 0..ids {
+                    if sum[e][id].1 > 0 {
+                        rest_ratio[e][id] = sum[e][id].0 / sum[e][id].1 as f64;
+                    }
+                }
+            }
+        }
+        let mut out = Self {
+            rule,
+            rest_ratio,
+            rest_centroid,
+            threshold: 0.0,
+            spread: 1.0,
+        };
+        // Threshold: the strength that makes the most right decisions on the training frames.
+        let mut sc = ContactScratch::default();
+        let mut scored: Vec<(f64, bool)> = ds
+            .frames
+            .iter()
+            .map(|f| {
+                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &mut sc);
+                (e.strength, f.truth.contact.present)
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let positives = scored.iter().filter(|s| s.1).count();
+        // Threshold below element k: everything from k on is called a contact.
+        let (mut best, mut best_k) = (0usize, 0usize);
+        let mut neg_below = 0;
+        let mut pos_below = 0;
+        for k in 0..=scored.len() {
+            let right = neg_below + (positives - pos_below);
+            if right > best {
+                (best, best_k) = (right, k);
+            }
+            if let Some(s) = scored.get(k) {
+                if s.1 {
+                    pos_below += 1;
+                } else {
+                    neg_below += 1;
+                }
+            }
+        }
+        out.threshold = match (
+            best_k.checked_sub(1).map(|k| scored[k].0),
+            scored.get(best_k),
+        ) {
+            (Some(a), Some(b)) => 0.5 * (a + b.0),
+            (None, Some(b)) => b.0 - 1e-9,
+            (Some(a), None) => a + 1e-9,
+            (None, None) => 0.0,
+        };
+        let above: Vec<f64> = scored
+            .iter()
+            .filter(|s| s.0 > out.threshold)
+            .map(|s| s.0 - out.threshold)
+            .collect();
+        out.spread = if above.is_empty() {
+            1.0
+        } else {
+            (above.iter().sum::<f64>() / above.len() as f64).max(1e-12)
+        };
+        out
+    }
+
+    /// The contact estimate for one frame.
+    pub fn estimate(
+        &self,
+        cal: &[EyeCalibration],
+        eyes: &[EyeMarkers],
+        g: &LinkGeometry,
+        sc: &mut ContactScratch,
+    ) -> ContactEstimate {
+        sc.profile.clear();
+        for (e, m) in eyes.iter().enumerate() {
+            let Some(eye) = cal.get(e) else { continue };
+            for (id, s, f) in boundaries(m, g) {
+                let (r, _) = unbinned_shape(f, eye);
+                // The paper's I2/I1 with I2 the larger moment: grows from 1 as the edge flattens.
+                let strength = match self.rule {
+                    Rule::Paper => 1.0 / r.max(1e-9),
+                    Rule::Inflink => self.rest_ratio[e][id] / r.max(1e-9) - 1.0,
+                };
+                sc.profile.push((s, strength, e, id));
+            }
+        }
+        let Some(&(s_peak, strength, e, id)) = sc.profile.iter().max_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            return ContactEstimate {
+                detected: false,
+                s: 0.0,
+                direction: 0.0,
+                confidence: 0.0,
+                strength: 0.0,
+            };
+        };
+        let s = match self.rule {
+            Rule::Paper => s_peak,
+            Rule::Inflink => self.interpolate(e, s_peak, strength, &sc.profile),
+        };
+        let direction = self.direction(e, &cal[e], &eyes[e], g, id).unwrap_or(0.0);
+        let detected = strength > self.threshold;
+        let confidence = if detected {
+            1.0 - (-(strength - self.threshold) / self.spread).exp()
+        } else {
+            0.0
+        };
+        ContactEstimate {
+            detected,
+            s,
+            direction,
+            confidence,
+            strength,
+        }
+    }
+
+    /// The vertex of the parabola through the peak and its neighbours on either side (in the
+    /// same eye), clamped to them.
+    fn interpolate(
+        &self,
+        eye: usize,
+        s0: f64,
+        y0: f64,
+        profile: &[(f64, f64, usize, usize)],
+    ) -> f64 {
+        let near = |left: bool| {
+            profile
+                .iter()
+                .filter(|p| p.2 == eye && if left { p.0 < s0 } else { p.0 > s0 })
+                .min_by(|a, b| (a.0 - s0).abs().total_cmp(&(b.0 - s0).abs()))
+                .map(|p| (p.0, p.1))
+        };
+        let (Some((sa, ya)), Some((sb, yb))) = (near(true), near(false)) else {
+            return s0;
+        };
+        // Parabola through three points with unequal spacing.
+        let d1 = (y0 - ya) / (s0 - sa);
+        let d2 = (yb - y0) / (sb - s0);
+        let c = (d2 - d1) / (sb - sa);
+        if c >= 0.0 {
+            return s0;
+        }
+        let v = 0.5 * (sa + s0) - d1 / (2.0 * c);
+        v.clamp(sa, sb)
+    }
+
+    /// The contact direction from boundary `id` of eye `m`: its minor axis, turned by pi when
+    /// that points the way the centroid moved from rest, as a link azimuth.
+    fn direction(
+        &self,
+        e: usize,
+        eye: &EyeCalibration,
+        m: &EyeMarkers,
+        g: &LinkGeometry,
+        id: usize,
+    ) -> Option<f64> {
+        let (_, _, f) = boundaries(m, g).find(|b| b.0 == id)?;
+        let k = eye.fx / eye.fy;
+        let (_, minor) = unbinned_shape(f, eye);
+        let mut theta = minor;
+        if let Some(Some((u0, v0))) = self.rest_centroid.get(e).and_then(|v| v.get(id)) {
+            let (du, dv) = (f.centroid_px.0 - u0, k * (f.centroid_px.1 - v0));
+            let tc = dv.atan2(du);
+            if (du != 0.0 || dv != 0.0) && (theta - tc).cos() > 0.0 {
+                theta += PI;
+            }
+        }
+        // Image angle (towards +v, down) to link azimuth (towards +y, up).
+        Some((-theta).rem_euclid(TAU))
+    }
+}
+
+/// The angle between two directions, radians in `[0, pi]`.
+pub fn angle_between(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(TAU);
+    d.min(TAU - d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Calibration;
+
+    #[test]
+    fn unbinning_makes_a_binned_circle_round_and_keeps_an_ellipse_axis() {
+        let eye = &Calibration::stereo_default().eyes[0];
+        let k = eye.fx / eye.fy;
+        // A circle of radius r binned 2:1 is an ellipse with semi-axes r and r / k: moments
+        // pi a b^3 / 4 along x... as sums: I_x = pi a^3 b / 4, I_y = pi a b^3 / 4.
+        let (a, b): (f64, f64) = (40.0, 40.0 / k);
+        let f = Features {
+            area: PI * a * b,
+            centroid_px: (0.0, 0.0),
+            i1: PI * a.powi(3) * b / 4.0,
+            i2: PI * a * b.powi(3) / 4.0,
+            angle1: 0.0,
+            angle2: PI / 2.0,
+        };
+        let (r, _) = unbinned_shape(&f, eye);
+        assert!((r - 1.0).abs() < 1e-12, "{r}");
+        // An ellipse flattened along y in true pixels keeps its minor axis along y.
+        let (a, b): (f64, f64) = (40.0, 30.0 / k);
+        let f = Features {
+            i1: PI * a.powi(3) * b / 4.0,
+            i2: PI * a * b.powi(3) / 4.0,
+            ..f
+        };
+        let (r, minor) = unbinned_shape(&f, eye);
+        assert!((r - (30.0f64 / 40.0).powi(2)).abs() < 1e-12);
+        assert!((minor.sin().abs() - 1.0).abs() < 1e-12);
+        assert!((angle_between(0.1, TAU - 0.1) - 0.2).abs() < 1e-12);
+    }
+}
