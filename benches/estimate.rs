@@ -48,8 +48,8 @@ fn estimate(c: &mut Criterion) {
             b.iter(|| {
                 let f = &test.frames[k % test.frames.len()];
                 k += 1;
-                black_box(model.whole.estimate(cal, &f.eyes, g, &mut buf));
-                black_box(contact.estimate(&cal.eyes, &f.eyes, g, &mut sc));
+                let w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
+                black_box(contact.estimate(&cal.eyes, &f.eyes, g, &w.curve, &mut sc));
             })
         },
     );
@@ -63,12 +63,10 @@ fn estimate(c: &mut Criterion) {
             b.iter(|| {
                 let f = &test.frames[k % test.frames.len()];
                 k += 1;
-                black_box(
-                    stereo
-                        .net
-                        .estimate(&stereo.mlp, &f.eyes, g, &mut scratch, &mut pts),
-                );
-                black_box(model.contact[0].estimate(&cal.eyes, &f.eyes, g, &mut sc));
+                let c = stereo
+                    .net
+                    .estimate(&stereo.mlp, &f.eyes, g, &mut scratch, &mut pts);
+                black_box(model.contact[0].estimate(&cal.eyes, &f.eyes, g, &c, &mut sc));
             })
         },
     );

@@ -139,7 +139,10 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
             let e = model.whole.estimate(cal, &f.eyes, g, &mut buf);
             *count += e.rings_used;
             for rule in &model.contact {
-                *count += usize::from(rule.estimate(&cal.eyes, &f.eyes, g, &mut sc).detected);
+                *count += usize::from(
+                    rule.estimate(&cal.eyes, &f.eyes, g, &e.curve, &mut sc)
+                        .detected,
+                );
             }
             for emp in &model.empirical {
                 emp.estimate(&f.eyes, g, &mut pts);

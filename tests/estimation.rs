@@ -159,3 +159,33 @@ fn a_recording_without_truth_is_refused_by_name() {
         "{err}"
     );
 }
+
+#[test]
+fn the_default_models_load_fit_the_bundled_cameras_and_score_on_them() {
+    for (model, recording, limit) in [
+        ("stereo.json", "stereo-bend.mcap", 5e-4),
+        ("mono.json", "mono-bend.mcap", 5e-4),
+        ("stereo-led.json", "stereo-led.mcap", 1e-3),
+    ] {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(model);
+        let m = Model::load(&path).unwrap();
+        let ds = Dataset::load(&[rec(recording)], None, &mut || {}).unwrap();
+        m.check_camera(&CameraKey::of(&ds), &path).unwrap();
+        let mut buf = Scratch::default();
+        let rmse = ds
+            .frames
+            .iter()
+            .map(|f| {
+                let e = m
+                    .whole
+                    .estimate(&ds.calibration, &f.eyes, &ds.geometry, &mut buf);
+                curve_error(&e.curve, &f.truth, &ds.geometry).rmse
+            })
+            .sum::<f64>()
+            / ds.frames.len() as f64;
+        // Bundled recordings were never trained on (other seeds, other scenarios).
+        assert!(rmse < limit, "{model} on {recording}: RMSE {rmse}");
+    }
+}

@@ -110,7 +110,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let mut times = Vec::with_capacity(ds.frames.len());
         for f in &ds.frames {
             let t0 = Instant::now();
-            let e = rule.estimate(&ds.calibration.eyes, &f.eyes, g, &mut sc);
+            let curve = model
+                .whole
+                .estimate(&ds.calibration, &f.eyes, g, &mut buf)
+                .curve;
+            let e = rule.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc);
             times.push(t0.elapsed().as_secs_f64());
             pairs.push((e, f.truth.contact));
         }
@@ -162,15 +166,17 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         "recall",
         "time/frame (s)"
     );
+    let or_dash =
+        |v: f64, f: &dyn Fn(f64) -> String| if v.is_nan() { "-".to_string() } else { f(v) };
     for r in &contact_rows {
         outln!(
-            "{:<12} {:>9} {:>14.4e} {:>15.2} {:>10.3} {:>8.3} {:>14.3e}",
+            "{:<12} {:>9} {:>14} {:>15} {:>10} {:>8} {:>14.3e}",
             r.method,
             r.contacts,
-            r.location_m,
-            r.direction_rad.to_degrees(),
-            r.precision,
-            r.recall,
+            or_dash(r.location_m, &|v| format!("{v:.4e}")),
+            or_dash(r.direction_rad, &|v| format!("{:.2}", v.to_degrees())),
+            or_dash(r.precision, &|v| format!("{v:.3}")),
+            or_dash(r.recall, &|v| format!("{v:.3}")),
             r.time_s
         );
     }

@@ -11,15 +11,23 @@
 //! pixels (`x' = x`, `y' = (fx/fy) y` multiplies `mu20`, `mu11`, `mu02` by `k`, `k^2`, `k^3`);
 //! and image directions become link azimuths with `y` flipped (link `y` is up).
 //!
-//! inflink's rule differs in three ways: each boundary's ratio is taken relative to the ratio
-//! that boundary has without contact (off-axis eyes see even a round ring as an ellipse, and
-//! near rings more so), the peak's position is interpolated between boundaries with a parabola
-//! through it and its neighbours (a contact between two rings dents both), and a contact is
-//! only reported when the peak stands out by more than a threshold learned from the training
+//! inflink's rule compares each boundary with what it would look like without contact under the
+//! bend the whole-link estimator sees: for each eye and boundary, the shape (the eccentricity
+//! vector of its moments in square pixels, `((mu20 - mu02), 2 mu11) / (mu20 + mu02)`) and the
+//! centroid are learned as quadratic functions of the estimated deflection and slope at the
+//! boundary's arc length, from training frames without contact. A dent shows as a residual
+//! eccentricity (the edge flattened along the contact direction) and a residual centroid shift
+//! away from it. The strength of a boundary is its residual in units of that boundary's
+//! training scatter; the contact sits at the peak of the strength profile, interpolated with a
+//! parabola through the peak and its neighbours (a contact between two rings dents both); its
+//! direction is the residual's flattening axis, on the side away from the centroid's residual
+//! shift; a contact is reported when the peak passes a threshold learned from the training
 //! data, with a confidence growing with the margin.
 
+use super::curve::Curve;
 use super::dataset::Dataset;
 use super::paper::{Empirical, Variant};
+use super::whole::{Scratch, WholeLink};
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
 use crate::vision::{EyeMarkers, Features, Found};
@@ -95,8 +103,9 @@ pub enum Rule {
 pub struct ContactRule {
     /// Which rule.
     pub rule: Rule,
-    /// Per eye and boundary id, the mean ratio without contact (1 for the paper's rule).
-    pub rest_ratio: Vec<Vec<f64>>,
+    /// inflink's rule: per eye and boundary id, the learned shape without contact (empty for
+    /// the paper's rule).
+    pub shapes: Vec<Vec<Option<ShapeModel>>>,
     /// Per eye and boundary id, the rest centroid (pixels) the direction test compares with.
     pub rest_centroid: Vec<Vec<Option<(f64, f64)>>>,
     /// Strength above which a contact is reported.
@@ -115,7 +124,7 @@ impl ContactRule {
     /// Calibrates a rule on frames with truth: rest ratios from the frames without contact,
     /// rest centroids from the boundary method's calibration, and the threshold that best
     /// separates frames with and without contact (most correct decisions).
-    pub fn calibrate(ds: &Dataset, rule: Rule) -> Self {
+    pub fn calibrate(ds: &Dataset, rule: Rule, whole: &WholeLink) -> Self {
         let g = &ds.geometry;
         let ids = 2 * g.rings.len();
         let eyes = ds.calibration.eyes.len();
@@ -130,40 +139,43 @@ impl ContactRule {
                     .collect()
             })
             .collect();
-        let mut rest_ratio = vec![vec![1.0; ids]; eyes];
+        let mut shapes = Vec::new();
         if rule == Rule::Inflink {
-            let mut sum = vec![vec![(0.0, 0usize); ids]; eyes];
+            // Regressors and targets of every boundary seen in the frames without contact.
+            let mut rows: Vec<Vec<Vec<ShapeRow>>> = vec![vec![Vec::new(); ids]; eyes];
+            let mut buf = Scratch::default();
             for f in ds.frames.iter().filter(|f| !f.truth.contact.present) {
+                let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
                 for (e, m) in f.eyes.iter().enumerate() {
-                    for (id, _, feat) in boundaries(m, g) {
-                        let (r, _) = unbinned_shape(feat, &ds.calibration.eyes[e]);
-                        sum[e][id].0 += r;
-                        sum[e][id].1 += 1;
+                    for (id, s, feat) in boundaries(m, g) {
+                        rows[e][id].push((
+                            regressors(&curve, s),
+                            targets(feat, &ds.calibration.eyes[e]),
+                        ));
                     }
                 }
             }
-            for e in 0..eyes {
-                for id in 0..ids {
-                    if sum[e][id].1 > 0 {
-                        rest_ratio[e][id] = sum[e][id].0 / sum[e][id].1 as f64;
-                    }
-                }
-            }
+            shapes = rows
+                .iter()
+                .map(|eye| eye.iter().map(|r| ShapeModel::fit(r)).collect())
+                .collect();
         }
         let mut out = Self {
             rule,
-            rest_ratio,
+            shapes,
             rest_centroid,
             threshold: 0.0,
             spread: 1.0,
         };
         // Threshold: the strength that makes the most right decisions on the training frames.
         let mut sc = ContactScratch::default();
+        let mut buf = Scratch::default();
         let mut scored: Vec<(f64, bool)> = ds
             .frames
             .iter()
             .map(|f| {
-                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &mut sc);
+                let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
+                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc);
                 (e.strength, f.truth.contact.present)
             })
             .collect();
@@ -209,22 +221,31 @@ impl ContactRule {
     }
 
     /// The contact estimate for one frame.
+    /// `curve` is the frame's bending estimate (inflink's rule compares each boundary with
+    /// its shape under that bend; the paper's ignores it).
     pub fn estimate(
         &self,
         cal: &[EyeCalibration],
         eyes: &[EyeMarkers],
         g: &LinkGeometry,
+        curve: &Curve,
         sc: &mut ContactScratch,
     ) -> ContactEstimate {
         sc.profile.clear();
         for (e, m) in eyes.iter().enumerate() {
             let Some(eye) = cal.get(e) else { continue };
             for (id, s, f) in boundaries(m, g) {
-                let (r, _) = unbinned_shape(f, eye);
-                // The paper's I2/I1 with I2 the larger moment: grows from 1 as the edge flattens.
                 let strength = match self.rule {
-                    Rule::Paper => 1.0 / r.max(1e-9),
-                    Rule::Inflink => self.rest_ratio[e][id] / r.max(1e-9) - 1.0,
+                    // The paper's I2/I1 with I2 the larger moment: grows from 1 as the edge
+                    // flattens.
+                    Rule::Paper => 1.0 / unbinned_shape(f, eye).0.max(1e-9),
+                    Rule::Inflink => {
+                        let Some(Some(model)) = self.shapes.get(e).and_then(|v| v.get(id)) else {
+                            continue;
+                        };
+                        let r = model.residual(&regressors(curve, s), &targets(f, eye));
+                        (r[0] / model.sigma[0]).hypot(r[1] / model.sigma[1])
+                    }
                 };
                 sc.profile.push((s, strength, e, id));
             }
@@ -243,7 +264,11 @@ impl ContactRule {
             Rule::Paper => s_peak,
             Rule::Inflink => self.interpolate(e, s_peak, strength, &sc.profile),
         };
-        let direction = self.direction(e, &cal[e], &eyes[e], g, id).unwrap_or(0.0);
+        let direction = match self.rule {
+            Rule::Paper => self.direction(e, &cal[e], &eyes[e], g, id),
+            Rule::Inflink => self.residual_direction(cal, eyes, g, curve, id),
+        }
+        .unwrap_or(0.0);
         let detected = strength > self.threshold;
         let confidence = if detected {
             1.0 - (-(strength - self.threshold) / self.spread).exp()
@@ -289,6 +314,43 @@ impl ContactRule {
         v.clamp(sa, sb)
     }
 
+    /// inflink's direction at boundary `id`: in each eye that sees it, the axis along which the
+    /// residual flattens the edge, on the side away from the residual centroid shift; the eyes'
+    /// unit vectors averaged, weighted by their residuals.
+    fn residual_direction(
+        &self,
+        cal: &[EyeCalibration],
+        eyes: &[EyeMarkers],
+        g: &LinkGeometry,
+        curve: &Curve,
+        id: usize,
+    ) -> Option<f64> {
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for (e, m) in eyes.iter().enumerate() {
+            let (Some(eye), Some(Some(model))) =
+                (cal.get(e), self.shapes.get(e).and_then(|v| v.get(id)))
+            else {
+                continue;
+            };
+            let Some((_, s, f)) = boundaries(m, g).find(|b| b.0 == id) else {
+                continue;
+            };
+            let r = model.residual(&regressors(curve, s), &targets(f, eye));
+            // Residual eccentricity (cos 2a, sin 2a) * size with `a` the axis it stretches:
+            // the flattening (minor) axis is a + pi/2, in square-pixel image angles.
+            let mut theta = 0.5 * r[1].atan2(r[0]) + PI / 2.0;
+            let shift = (r[2], r[3]);
+            if (theta.cos() * shift.0 + theta.sin() * shift.1) > 0.0 {
+                theta += PI;
+            }
+            let w = r[0].hypot(r[1]) / model.sigma[0].max(1e-12);
+            // Image angle (towards +v, down) to link azimuth (towards +y, up).
+            sx += w * (-theta).cos();
+            sy += w * (-theta).sin();
+        }
+        (sx != 0.0 || sy != 0.0).then(|| sy.atan2(sx).rem_euclid(TAU))
+    }
+
     /// The contact direction from boundary `id` of eye `m`: its minor axis, turned by pi when
     /// that points the way the centroid moved from rest, as a link azimuth.
     fn direction(
@@ -312,6 +374,110 @@ impl ContactRule {
         }
         // Image angle (towards +v, down) to link azimuth (towards +y, up).
         Some((-theta).rem_euclid(TAU))
+    }
+}
+
+/// Regressors of a boundary's shape: 1, the estimated deflection at its arc length, its
+/// slope, and their squares and products.
+const REGRESSORS: usize = 10;
+/// Targets: eccentricity vector (2) and centroid in square pixels (2).
+const TARGETS: usize = 4;
+
+fn regressors(curve: &Curve, s: f64) -> [f64; REGRESSORS] {
+    let h = 1e-3;
+    let (x, y) = curve.at(s);
+    let (xa, ya) = curve.at(s + h);
+    let (xb, yb) = curve.at(s - h);
+    let (dx, dy) = ((xa - xb) / (2.0 * h), (ya - yb) / (2.0 * h));
+    // Deflection in centimetres and slope as is: the terms stay near 1.
+    let (x, y) = (100.0 * x, 100.0 * y);
+    [1.0, x, y, dx, dy, x * x, y * y, x * y, x * dx, y * dy]
+}
+
+fn targets(f: &Features, eye: &EyeCalibration) -> [f64; TARGETS] {
+    let k = eye.fx / eye.fy;
+    let (s, c) = f.angle1.sin_cos();
+    let (m20, m02, m11) = (
+        f.i1 * c * c + f.i2 * s * s,
+        f.i1 * s * s + f.i2 * c * c,
+        (f.i1 - f.i2) * s * c,
+    );
+    let (a, b, d) = (k * m20, k * k * m11, k * k * k * m02);
+    let t = (a + d).max(1e-12);
+    [
+        (a - d) / t,
+        2.0 * b / t,
+        f.centroid_px.0,
+        k * f.centroid_px.1,
+    ]
+}
+
+/// One training observation of a boundary: regressors and targets.
+type ShapeRow = ([f64; REGRESSORS], [f64; TARGETS]);
+
+/// A boundary's shape without contact as a function of the bend: least-squares coefficients
+/// per target, and the scatter of the training residuals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShapeModel {
+    /// Coefficients, `TARGETS` rows of `REGRESSORS`.
+    pub coef: Vec<f64>,
+    /// Root mean square residual of the eccentricity components, and of the centroid.
+    pub sigma: [f64; 2],
+}
+
+impl ShapeModel {
+    /// Fits to `(regressors, targets)` rows; `None` with too few rows for the terms.
+    fn fit(rows: &[ShapeRow]) -> Option<Self> {
+        if rows.len() < 3 * REGRESSORS {
+            return None;
+        }
+        let mut ata = nalgebra::SMatrix::<f64, REGRESSORS, REGRESSORS>::zeros();
+        let mut atb = nalgebra::SMatrix::<f64, REGRESSORS, TARGETS>::zeros();
+        for (x, t) in rows {
+            for i in 0..REGRESSORS {
+                for j in 0..REGRESSORS {
+                    ata[(i, j)] += x[i] * x[j];
+                }
+                for k in 0..TARGETS {
+                    atb[(i, k)] += x[i] * t[k];
+                }
+            }
+        }
+        // A little ridge keeps a boundary seen under few bends well posed.
+        for i in 0..REGRESSORS {
+            ata[(i, i)] += 1e-9 * (1.0 + ata[(i, i)]);
+        }
+        let sol = ata.cholesky()?.solve(&atb);
+        let mut coef = Vec::with_capacity(TARGETS * REGRESSORS);
+        for k in 0..TARGETS {
+            coef.extend((0..REGRESSORS).map(|i| sol[(i, k)]));
+        }
+        let mut m = Self {
+            coef,
+            sigma: [1.0, 1.0],
+        };
+        let (mut se, mut sc) = (0.0, 0.0);
+        for (x, t) in rows {
+            let r = m.residual(x, t);
+            se += r[0] * r[0] + r[1] * r[1];
+            sc += r[2] * r[2] + r[3] * r[3];
+        }
+        let n = rows.len() as f64;
+        m.sigma = [
+            (se / (2.0 * n)).sqrt().max(1e-9),
+            (sc / (2.0 * n)).sqrt().max(1e-9),
+        ];
+        Some(m)
+    }
+
+    /// Measured minus expected targets.
+    fn residual(&self, x: &[f64; REGRESSORS], t: &[f64; TARGETS]) -> [f64; TARGETS] {
+        let mut r = *t;
+        for (k, v) in r.iter_mut().enumerate() {
+            let c = &self.coef[k * REGRESSORS..(k + 1) * REGRESSORS];
+            *v -= c.iter().zip(x).map(|(c, x)| c * x).sum::<f64>();
+        }
+        r
     }
 }
 

@@ -134,7 +134,8 @@ pub struct ContactRow {
     /// Frames with a true contact.
     pub contacts: usize,
     /// Mean distance along the link between estimated and true contact, over true contacts
-    /// that were detected, metres.
+    /// that were detected, metres (NaN, or `null` in JSON, when there were none; likewise
+    /// below).
     pub location_m: f64,
     /// Mean angle between estimated and true direction over the same frames, radians.
     pub direction_rad: f64,
@@ -162,7 +163,19 @@ impl ContactRow {
             .collect();
         let reported = pairs.iter().filter(|(e, _)| e.detected).count();
         let real = pairs.iter().filter(|(_, t)| t.present).count();
-        let n = tp.len().max(1) as f64;
+        // Undefined figures (no true contacts, nothing reported) are NaN, not zero.
+        let ratio = |a: usize, b: usize| {
+            if b == 0 {
+                f64::NAN
+            } else {
+                a as f64 / b as f64
+            }
+        };
+        let n = if tp.is_empty() {
+            f64::NAN
+        } else {
+            tp.len() as f64
+        };
         Self {
             method: method.to_string(),
             contacts: real,
@@ -178,8 +191,8 @@ impl ContactRow {
                 })
                 .sum::<f64>()
                 / n,
-            precision: tp.len() as f64 / reported.max(1) as f64,
-            recall: tp.len() as f64 / real.max(1) as f64,
+            precision: ratio(tp.len(), reported),
+            recall: ratio(tp.len(), real),
             time_s: median(times),
         }
     }

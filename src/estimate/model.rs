@@ -258,7 +258,7 @@ impl Model {
         let whole = WholeLink::train(ds, &o.params, o.seed, o.threads, progress);
         let contact = [Rule::Paper, Rule::Inflink]
             .into_iter()
-            .map(|r| ContactRule::calibrate(ds, r))
+            .map(|r| ContactRule::calibrate(ds, r, &whole))
             .collect();
         Ok(Self {
             format: MODEL_FORMAT.to_string(),
