@@ -131,11 +131,11 @@ pub fn split_stereo(
     left: &mut Vec<u8>,
     right: &mut Vec<u8>,
 ) -> Result<(), LayoutError> {
-    let want = layout.frame_bytes(width, height);
-    if layout.eyes() != 2 || bytes.len() != want {
+    check_size(bytes, layout, width, height)?;
+    if layout.eyes() != 2 {
         return Err(LayoutError {
             got: bytes.len(),
-            want,
+            want: layout.frame_bytes(width, height),
             layout,
             width,
             height,
@@ -171,6 +171,27 @@ pub fn split_stereo(
     Ok(())
 }
 
+/// Whether `bytes` is exactly one frame of the layout and size.
+fn check_size(
+    bytes: &[u8],
+    layout: PixelLayout,
+    width: u32,
+    height: u32,
+) -> Result<(), LayoutError> {
+    let want = layout.frame_bytes(width, height);
+    if bytes.len() == want {
+        Ok(())
+    } else {
+        Err(LayoutError {
+            got: bytes.len(),
+            want,
+            layout,
+            width,
+            height,
+        })
+    }
+}
+
 /// Splits a frame of any layout into 8-bit eye images, reusing the caller's buffers: both eyes
 /// of a stereo frame, or the one mono image (RGB converted to gray with the paper's weights).
 /// Returns how many eyes were written.
@@ -184,29 +205,21 @@ pub fn split_eyes(
     height: u32,
     eyes: &mut [Vec<u8>; 2],
 ) -> Result<usize, LayoutError> {
-    let want = layout.frame_bytes(width, height);
-    if bytes.len() != want {
-        return Err(LayoutError {
-            got: bytes.len(),
-            want,
-            layout,
-            width,
-            height,
-        });
-    }
     let [left, right] = eyes;
     match layout {
+        // `split_stereo` checks the size itself.
         PixelLayout::Y8i | PixelLayout::Rows => {
             split_stereo(bytes, layout, width, height, left, right)?;
             Ok(2)
         }
-        PixelLayout::Gray8 => {
-            left.clear();
-            left.extend_from_slice(bytes);
-            Ok(1)
-        }
-        PixelLayout::Rgb24 => {
-            crate::vision::rgb_to_gray(bytes, left);
+        PixelLayout::Gray8 | PixelLayout::Rgb24 => {
+            check_size(bytes, layout, width, height)?;
+            if layout == PixelLayout::Gray8 {
+                left.clear();
+                left.extend_from_slice(bytes);
+            } else {
+                crate::vision::rgb_to_gray(bytes, left);
+            }
             Ok(1)
         }
     }

@@ -49,10 +49,10 @@ pub struct ContactEstimate {
     pub strength: f64,
 }
 
-/// Shape of one boundary in square pixels: the ratio of the smaller to the larger principal
-/// moment (1 for a circle) and the minor axis' direction in the image (from `+u` towards
-/// `+v`).
-pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
+/// Central moments `(mu20, mu11, mu02)` of a region in square pixels, rebuilt from its
+/// principal moments and axis, with image `y` scaled by `k = fx / fy` (area integrals: `mu20`
+/// times `k`, `mu11` times `k^2`, `mu02` times `k^3`).
+fn unbinned_moments(f: &Features, eye: &EyeCalibration) -> (f64, f64, f64) {
     let k = eye.fx / eye.fy;
     let (s, c) = f.angle1.sin_cos();
     let (m20, m02, m11) = (
@@ -60,7 +60,14 @@ pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
         f.i1 * s * s + f.i2 * c * c,
         (f.i1 - f.i2) * s * c,
     );
-    let (a, b, d) = (k * m20, k * k * m11, k * k * k * m02);
+    (k * m20, k * k * m11, k * k * k * m02)
+}
+
+/// Shape of one boundary in square pixels: the ratio of the smaller to the larger principal
+/// moment (1 for a circle) and the minor axis' direction in the image (from `+u` towards
+/// `+v`).
+pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
+    let (a, b, d) = unbinned_moments(f, eye);
     let mean = 0.5 * (a + d);
     let r = (0.25 * (a - d) * (a - d) + b * b).sqrt();
     let (l1, l2) = (mean + r, (mean - r).max(0.0));
@@ -396,13 +403,7 @@ fn regressors(curve: &Curve, s: f64) -> [f64; REGRESSORS] {
 
 fn targets(f: &Features, eye: &EyeCalibration) -> [f64; TARGETS] {
     let k = eye.fx / eye.fy;
-    let (s, c) = f.angle1.sin_cos();
-    let (m20, m02, m11) = (
-        f.i1 * c * c + f.i2 * s * s,
-        f.i1 * s * s + f.i2 * c * c,
-        (f.i1 - f.i2) * s * c,
-    );
-    let (a, b, d) = (k * m20, k * k * m11, k * k * k * m02);
+    let (a, b, d) = unbinned_moments(f, eye);
     let t = (a + d).max(1e-12);
     [
         (a - d) / t,
