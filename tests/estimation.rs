@@ -189,3 +189,53 @@ fn the_default_models_load_fit_the_bundled_cameras_and_score_on_them() {
         assert!(rmse < limit, "{model} on {recording}: RMSE {rmse}");
     }
 }
+
+#[test]
+fn the_default_model_finds_near_contacts_and_none_at_rest() {
+    use inflink::estimate::contact::{ContactScratch, angle_between};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join("stereo.json");
+    let m = Model::load(&path).unwrap();
+    let rule = &m.contact[1];
+    let (mut buf, mut sc) = (Scratch::default(), ContactScratch::default());
+    let mut run = |name: &str| {
+        let ds = Dataset::load(&[rec(name)], None, &mut || {}).unwrap();
+        ds.frames
+            .iter()
+            .map(|f| {
+                let c = m
+                    .whole
+                    .estimate(&ds.calibration, &f.eyes, &ds.geometry, &mut buf)
+                    .curve;
+                (
+                    rule.estimate(&ds.calibration.eyes, &f.eyes, &ds.geometry, &c, &mut sc),
+                    f.truth.contact,
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    // At rest nothing touches the link: nothing may be reported.
+    assert!(run("stereo-rest.mcap").iter().all(|(e, _)| !e.detected));
+    // The bundled contact recording (never trained on): contacts within the rings the rig
+    // resolves are found, near where and from where they press.
+    let near: Vec<_> = run("stereo-contact.mcap")
+        .into_iter()
+        .filter(|(_, t)| t.present && t.s.unwrap() < 0.25 && t.depth.unwrap() > 0.005)
+        .collect();
+    assert!(near.len() >= 5, "{}", near.len());
+    let found: Vec<_> = near.iter().filter(|(e, _)| e.detected).collect();
+    assert!(
+        found.len() * 10 >= near.len() * 8,
+        "found {} of {}",
+        found.len(),
+        near.len()
+    );
+    for (e, t) in found {
+        assert!((e.s - t.s.unwrap()).abs() < 0.02, "{e:?} vs {t:?}");
+        assert!(
+            angle_between(e.direction, t.direction.unwrap()) < 0.35,
+            "{e:?} vs {t:?}"
+        );
+    }
+}

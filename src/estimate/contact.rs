@@ -125,6 +125,7 @@ pub struct ContactRule {
 #[derive(Debug, Clone, Default)]
 pub struct ContactScratch {
     profile: Vec<(f64, f64, usize, usize)>,
+    combined: Vec<(f64, f64, usize, usize)>,
 }
 
 impl ContactRule {
@@ -256,6 +257,24 @@ impl ContactRule {
                 };
                 sc.profile.push((s, strength, e, id));
             }
+        }
+        if self.rule == Rule::Inflink {
+            // Both eyes' evidence for a boundary adds up (root sum of squares), so that the
+            // profile is one per link, not per eye; entries keep eye 0.
+            sc.combined.clear();
+            sc.combined
+                .resize(2 * g.rings.len(), (0.0, 0.0, 0, usize::MAX));
+            for &(s, v, _, id) in &sc.profile {
+                let c = &mut sc.combined[id];
+                *c = (s, c.1 + v * v, 0, id);
+            }
+            sc.profile.clear();
+            sc.profile.extend(
+                sc.combined
+                    .iter()
+                    .filter(|c| c.3 != usize::MAX)
+                    .map(|c| (c.0, c.1.sqrt(), c.2, c.3)),
+            );
         }
         let Some(&(s_peak, strength, e, id)) = sc.profile.iter().max_by(|a, b| a.1.total_cmp(&b.1))
         else {
