@@ -157,9 +157,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     outln!("");
     outln!(
-        "{:<12} {:>9} {:>14} {:>15} {:>10} {:>8} {:>14}",
+        "{:<12} {:>9} {:>7} {:>14} {:>15} {:>10} {:>8} {:>14}",
         "contact",
         "contacts",
+        "false",
         "location (m)",
         "direction (deg)",
         "precision",
@@ -170,9 +171,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         |v: f64, f: &dyn Fn(f64) -> String| if v.is_nan() { "-".to_string() } else { f(v) };
     for r in &contact_rows {
         outln!(
-            "{:<12} {:>9} {:>14} {:>15} {:>10} {:>8} {:>14.3e}",
+            "{:<12} {:>9} {:>7} {:>14} {:>15} {:>10} {:>8} {:>14.3e}",
             r.method,
             r.contacts,
+            r.false_alarms,
             or_dash(r.location_m, &|v| format!("{v:.4e}")),
             or_dash(r.direction_rad, &|v| format!("{:.2}", v.to_degrees())),
             or_dash(r.precision, &|v| format!("{v:.3}")),

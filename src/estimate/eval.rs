@@ -133,6 +133,8 @@ pub struct ContactRow {
     pub method: String,
     /// Frames with a true contact.
     pub contacts: usize,
+    /// Frames without contact where one was reported.
+    pub false_alarms: usize,
     /// Mean distance along the link between estimated and true contact, over true contacts
     /// that were detected, metres (NaN, or `null` in JSON, when there were none; likewise
     /// below).
@@ -179,6 +181,10 @@ impl ContactRow {
         Self {
             method: method.to_string(),
             contacts: real,
+            false_alarms: pairs
+                .iter()
+                .filter(|(e, t)| e.detected && !t.present)
+                .count(),
             location_m: tp
                 .iter()
                 .map(|(e, t)| (e.s - t.s.unwrap_or(f64::NAN)).abs())
