@@ -312,3 +312,36 @@ fn features_of_images_and_bad_inputs() {
     let (ok, _, e) = run(&["features", rec.to_str().unwrap(), "--clahe", "-1"]);
     assert!(!ok && e.contains("--clahe"), "{e}");
 }
+
+#[test]
+fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
+    let dir = crate::util::tempdir();
+    let figs = dir.path().join("figs");
+    let rec =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-contact.mcap");
+    let (ok, out, err) = crate::util::run(&[
+        "eval",
+        rec.to_str().unwrap(),
+        "--plot",
+        figs.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let pngs: Vec<_> = std::fs::read_dir(&figs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(pngs.len(), 5, "{pngs:?}");
+    for p in &pngs {
+        let img = image::open(p).unwrap();
+        assert_eq!((img.width(), img.height()), (900, 560));
+        assert!(out.contains(p.file_name().unwrap().to_str().unwrap()));
+    }
+    // Again without --force: the figures are kept and the error says why.
+    let (ok, _, err) = crate::util::run(&[
+        "eval",
+        rec.to_str().unwrap(),
+        "--plot",
+        figs.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("exists"), "{err}");
+}

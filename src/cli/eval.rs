@@ -38,6 +38,15 @@ pub struct EvalArgs {
     /// Print the tables as JSON.
     #[arg(long)]
     json: bool,
+    /// Write figures like the paper's into this directory: estimated against true deflection
+    /// for three frames (Figures 7, 10-12), validation error against hidden units of the
+    /// model's networks (Figure 9), and inflink's contact strength profile with the true
+    /// contact for the frame with the deepest one (Figure 14).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
+    /// Replace figures that exist.
+    #[arg(long)]
+    force: bool,
 }
 
 /// The default model for a camera: `models/<kind>.json` under the current directory, else
@@ -120,8 +129,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         }
         contact_rows.push(ContactRow::new(name, &pairs, &mut times));
     }
+    let figures = match &a.plot {
+        Some(dir) => plots(dir, a.force, &ds, &model)?,
+        None => Vec::new(),
+    };
     if a.json {
         let v = serde_json::json!({
+            "figures": figures,
             "recordings": a.recordings,
             "model": path,
             "frames": ds.frames.len(),
@@ -155,6 +169,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             r.time_s
         );
     }
+    for f in &figures {
+        outln!("wrote {}", f.display());
+    }
     outln!("");
     outln!(
         "{:<12} {:>9} {:>7} {:>14} {:>15} {:>10} {:>8} {:>14}",
@@ -183,4 +200,214 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Writes the figures; returns their paths.
+fn plots(dir: &Path, force: bool, ds: &Dataset, model: &Model) -> anyhow::Result<Vec<PathBuf>> {
+    use super::plot::{PALETTE, Plot, Series, Style};
+    use inflink::estimate::paper::{PaperNet, Variant};
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("{}: creating the figure directory: {e}", dir.display()))?;
+    let g = &ds.geometry;
+    let mut written = Vec::new();
+    let mut save = |name: &str, plot: Plot| -> anyhow::Result<()> {
+        let c = plot.render(900, 560);
+        let path = dir.join(name);
+        super::write_png(&path, c.width as u32, c.height as u32, true, &c.rgb, force)?;
+        written.push(path);
+        Ok(())
+    };
+    // Deflection curves: the frames at the 50th, 90th and 100th percentile of tip deflection.
+    let mut order: Vec<usize> = (0..ds.frames.len()).collect();
+    let tip = |i: usize| ds.frames[i].truth.tip.x.hypot(ds.frames[i].truth.tip.y);
+    order.sort_by(|&a, &b| tip(a).total_cmp(&tip(b)));
+    let n = order.len();
+    let picks = [order[n / 2], order[(9 * n / 10).min(n - 1)], order[n - 1]];
+    let (mut pts, mut scratch, mut buf) = (
+        Vec::new(),
+        Vec::new(),
+        inflink::estimate::whole::Scratch::default(),
+    );
+    for &i in &picks {
+        let f = &ds.frames[i];
+        // Along the true bending direction (the tip's azimuth), as the paper plots one plane.
+        let (ux, uy) = {
+            let (x, y) = (f.truth.tip.x, f.truth.tip.y);
+            let r = x.hypot(y).max(1e-12);
+            (x / r, y / r)
+        };
+        let along = |c: &inflink::estimate::curve::Curve| -> Vec<(f64, f64)> {
+            (0..=60)
+                .map(|k| {
+                    let s = g.length * k as f64 / 60.0;
+                    let (x, y) = c.at(s);
+                    (s, 1000.0 * (x * ux + y * uy))
+                })
+                .collect()
+        };
+        let mut truth: Vec<(f64, f64)> = vec![(0.0, 0.0)];
+        truth.extend(
+            f.truth
+                .centreline
+                .iter()
+                .map(|c| (c.s, 1000.0 * (c.x * ux + c.y * uy))),
+        );
+        if truth.len() < 3 {
+            truth.extend(
+                f.truth
+                    .deflection
+                    .iter()
+                    .map(|d| (d.s, 1000.0 * (d.x * ux + d.y * uy))),
+            );
+        }
+        let mut series = vec![Series {
+            label: "truth".into(),
+            color: [0, 0, 0],
+            style: Style::Line,
+            points: truth,
+        }];
+        series.push(Series {
+            label: "truth at the stations".into(),
+            color: [0, 0, 0],
+            style: Style::Points,
+            points: f
+                .truth
+                .deflection
+                .iter()
+                .map(|d| (d.s, 1000.0 * (d.x * ux + d.y * uy)))
+                .collect(),
+        });
+        let w = model.whole.estimate(&ds.calibration, &f.eyes, g, &mut buf);
+        series.push(Series {
+            label: "inflink".into(),
+            color: PALETTE[0],
+            style: Style::Line,
+            points: along(&w.curve),
+        });
+        if let Some(t) = model
+            .net(PaperNet::Stereo)
+            .or_else(|| model.net(PaperNet::MultiD))
+        {
+            let c = t.net.estimate(&t.mlp, &f.eyes, g, &mut scratch, &mut pts);
+            series.push(Series {
+                label: t.net.name().into(),
+                color: PALETTE[1],
+                style: Style::Dashed,
+                points: along(&c),
+            });
+        }
+        if let Some(e) = model.empirical.iter().find(|e| e.variant == Variant::Bound) {
+            let c = e.estimate(&f.eyes, g, &mut pts);
+            series.push(Series {
+                label: "Bound".into(),
+                color: PALETTE[2],
+                style: Style::Dashed,
+                points: along(&c),
+            });
+        }
+        save(
+            &format!("deflection-frame-{i}.png"),
+            Plot {
+                title: format!(
+                    "Frame {i} (seq {}): deflection along the bending plane, tip {:.1} mm",
+                    f.truth.seq,
+                    1000.0 * tip(i)
+                ),
+                x_label: "arc length s (m)".into(),
+                y_label: "deflection (mm)".into(),
+                series,
+                markers: Vec::new(),
+            },
+        )?;
+    }
+    // Validation error against hidden units (mean over restarts).
+    let series: Vec<Series> = model
+        .nets
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            let mut by: std::collections::BTreeMap<usize, (f64, usize)> = Default::default();
+            for r in &t.runs {
+                let e = by.entry(r.hidden).or_default();
+                (e.0, e.1) = (e.0 + r.val_mse.sqrt() * 1000.0, e.1 + 1);
+            }
+            Series {
+                label: t.net.name().into(),
+                color: PALETTE[k % PALETTE.len()],
+                style: Style::Line,
+                points: by
+                    .into_iter()
+                    .map(|(h, (s, n))| (h as f64, s / n as f64))
+                    .collect(),
+            }
+        })
+        .collect();
+    save(
+        "hidden-neurons.png",
+        Plot {
+            title: "Networks: validation RMSE against hidden units (mean of restarts)".into(),
+            x_label: "hidden units".into(),
+            y_label: "validation RMSE (mm)".into(),
+            series,
+            markers: Vec::new(),
+        },
+    )?;
+    // Contact profile for the deepest contact the rule detects (else the deepest).
+    let mut sc = inflink::estimate::contact::ContactScratch::default();
+    let detected: Vec<bool> = match model.contact.last() {
+        Some(rule) => ds
+            .frames
+            .iter()
+            .map(|f| {
+                let curve = model
+                    .whole
+                    .estimate(&ds.calibration, &f.eyes, g, &mut buf)
+                    .curve;
+                rule.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc)
+                    .detected
+            })
+            .collect(),
+        None => vec![false; ds.frames.len()],
+    };
+    if let (Some(rule), Some(i)) = (
+        model.contact.last(),
+        (0..ds.frames.len())
+            .filter(|&i| ds.frames[i].truth.contact.present)
+            .max_by(|&a, &b| {
+                let d = |i: usize| (detected[i], ds.frames[i].truth.contact.depth.unwrap_or(0.0));
+                d(a).partial_cmp(&d(b)).unwrap_or(std::cmp::Ordering::Equal)
+            }),
+    ) {
+        let f = &ds.frames[i];
+        let curve = model
+            .whole
+            .estimate(&ds.calibration, &f.eyes, g, &mut buf)
+            .curve;
+        let e = rule.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc);
+        let mut profile: Vec<(f64, f64)> = sc.profile().collect();
+        profile.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut markers = vec![(f.truth.contact.s.unwrap_or(0.0), "true contact".to_string())];
+        if e.detected {
+            markers.push((e.s, "estimate".to_string()));
+        }
+        save(
+            &format!("contact-profile-frame-{i}.png"),
+            Plot {
+                title: format!(
+                    "Frame {i}: contact strength per ring edge, dent {:.1} mm deep",
+                    1000.0 * f.truth.contact.depth.unwrap_or(0.0)
+                ),
+                x_label: "arc length s (m)".into(),
+                y_label: "residual shape (training scatters)".into(),
+                series: vec![Series {
+                    label: "inflink strength".into(),
+                    color: PALETTE[1],
+                    style: Style::Line,
+                    points: profile,
+                }],
+                markers,
+            },
+        )?;
+    }
+    Ok(written)
 }

@@ -13,6 +13,7 @@ pub mod draw;
 pub mod eval;
 pub mod features;
 pub mod info;
+pub mod plot;
 pub mod sim;
 pub mod train;
 

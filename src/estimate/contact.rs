@@ -128,6 +128,14 @@ pub struct ContactScratch {
     combined: Vec<(f64, f64, usize, usize)>,
 }
 
+impl ContactScratch {
+    /// The last estimate's strength profile: `(arc length, strength)` per boundary (per eye
+    /// for the paper's rule, both eyes combined for inflink's).
+    pub fn profile(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.profile.iter().map(|p| (p.0, p.1))
+    }
+}
+
 impl ContactRule {
     /// Calibrates a rule on frames with truth: rest ratios from the frames without contact,
     /// rest centroids from the boundary method's calibration, and the threshold that best
