@@ -15,12 +15,15 @@ use std::time::Instant;
 /// Prints one row per estimator: RMSE (the root mean square over the ring stations of the
 /// distance between estimated and true deflection, averaged over frames), EE (the extremity
 /// error: lateral distance at the tip), the 95th percentile of the per-frame RMSE, and the
-/// median time per frame from features to curve. Use recordings the model was not trained
-/// on (other simulator seeds).
+/// median time per frame from features to curve. Then one row per contact rule: true
+/// contacts, false alarms, mean location and direction error over the contacts detected,
+/// precision, recall and time per frame. Use recordings the model was not trained on (other
+/// simulator seeds); models/README.md has the held-out sets of the default models.
 ///
 /// Examples:
-///   inflink sim random --frames 300 --seed 201 --max-depth 0 -o test.mcap
-///   inflink eval test.mcap --model model.json
+///   inflink sim random --frames 300 --seed 202 -o test.mcap
+///   inflink eval test.mcap
+///   inflink eval test.mcap --model model.json --plot figures
 ///   inflink eval test.mcap --json
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
