@@ -116,6 +116,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             .curve
     }));
     let mut contact_rows = Vec::new();
+    // Which frames the last (inflink's) rule reports a contact in, for the profile figure.
+    let mut detected = vec![false; ds.frames.len()];
     let mut sc = inflink::estimate::contact::ContactScratch::default();
     for (rule, name) in model.contact.iter().zip(["Algorithm 2", "inflink"]) {
         let mut pairs = Vec::with_capacity(ds.frames.len());
@@ -130,10 +132,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             times.push(t0.elapsed().as_secs_f64());
             pairs.push((e, f.truth.contact));
         }
+        for (d, (e, _)) in detected.iter_mut().zip(&pairs) {
+            *d = e.detected;
+        }
         contact_rows.push(ContactRow::new(name, &pairs, &mut times));
     }
     let figures = match &a.plot {
-        Some(dir) => plots(dir, a.force, &ds, &model)?,
+        Some(dir) => plots(dir, a.force, &ds, &model, &detected)?,
         None => Vec::new(),
     };
     if a.json {
@@ -205,8 +210,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes the figures; returns their paths.
-fn plots(dir: &Path, force: bool, ds: &Dataset, model: &Model) -> anyhow::Result<Vec<PathBuf>> {
+/// Writes the figures and returns their paths; `detected` says in which frames inflink's
+/// contact rule reports a contact.
+fn plots(
+    dir: &Path,
+    force: bool,
+    ds: &Dataset,
+    model: &Model,
+    detected: &[bool],
+) -> anyhow::Result<Vec<PathBuf>> {
     use super::plot::{PALETTE, Plot, Series, Style};
     use inflink::estimate::paper::{PaperNet, Variant};
     std::fs::create_dir_all(dir)
@@ -357,21 +369,6 @@ fn plots(dir: &Path, force: bool, ds: &Dataset, model: &Model) -> anyhow::Result
     )?;
     // Contact profile for the deepest contact the rule detects (else the deepest).
     let mut sc = inflink::estimate::contact::ContactScratch::default();
-    let detected: Vec<bool> = match model.contact.last() {
-        Some(rule) => ds
-            .frames
-            .iter()
-            .map(|f| {
-                let curve = model
-                    .whole
-                    .estimate(&ds.calibration, &f.eyes, g, &mut buf)
-                    .curve;
-                rule.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc)
-                    .detected
-            })
-            .collect(),
-        None => vec![false; ds.frames.len()],
-    };
     if let (Some(rule), Some(i)) = (
         model.contact.last(),
         (0..ds.frames.len())

@@ -4,7 +4,7 @@ use super::draw::Canvas;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use inflink::camera::{Calibration, EyeCalibration};
-use inflink::frame::{PixelLayout, split_stereo};
+use inflink::frame::split_eyes;
 use inflink::geometry::LinkGeometry;
 use inflink::recording::{Item, RecordingReader};
 use inflink::vision::{
@@ -155,46 +155,26 @@ fn load_recording(a: &FeaturesArgs) -> anyhow::Result<(Vec<EyeImage>, LinkGeomet
     let cal = h.calibration.clone();
     let eye_cal = |i: usize| cal.as_ref().and_then(|c| c.eyes.get(i).cloned());
     let (w, ht) = (d.width as usize, d.height as usize);
+    let mut images = [Vec::new(), Vec::new()];
+    let n = split_eyes(&frame.bytes, d.layout, d.width, d.height, &mut images)?;
+    let names: &[&str] = if n == 2 {
+        &["left", "right"]
+    } else {
+        &["mono"]
+    };
     let mut eyes = Vec::new();
-    match d.layout {
-        PixelLayout::Y8i | PixelLayout::Rows => {
-            let (mut l, mut rr) = (Vec::new(), Vec::new());
-            split_stereo(&frame.bytes, d.layout, d.width, d.height, &mut l, &mut rr)?;
-            if a.eye != EyeChoice::Right {
-                eyes.push(EyeImage {
-                    name: "left".into(),
-                    pixels: l,
-                    width: w,
-                    height: ht,
-                    calibration: eye_cal(0),
-                });
-            }
-            if a.eye != EyeChoice::Left {
-                eyes.push(EyeImage {
-                    name: "right".into(),
-                    pixels: rr,
-                    width: w,
-                    height: ht,
-                    calibration: eye_cal(1),
-                });
-            }
-        }
-        PixelLayout::Gray8 => eyes.push(EyeImage {
-            name: "mono".into(),
-            pixels: frame.bytes,
-            width: w,
-            height: ht,
-            calibration: eye_cal(0),
-        }),
-        PixelLayout::Rgb24 => {
-            let mut g = Vec::new();
-            rgb_to_gray(&frame.bytes, &mut g);
+    for (k, (name, pixels)) in names.iter().zip(images).enumerate() {
+        let skip = matches!(
+            (*name, a.eye),
+            ("left", EyeChoice::Right) | ("right", EyeChoice::Left)
+        );
+        if !skip {
             eyes.push(EyeImage {
-                name: "mono".into(),
-                pixels: g,
+                name: (*name).into(),
+                pixels,
                 width: w,
                 height: ht,
-                calibration: eye_cal(0),
+                calibration: eye_cal(k),
             });
         }
     }

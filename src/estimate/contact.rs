@@ -126,6 +126,9 @@ pub struct ContactRule {
 pub struct ContactScratch {
     profile: Vec<(f64, f64, usize, usize)>,
     combined: Vec<(f64, f64, usize, usize)>,
+    /// inflink's rule: each boundary's residual (boundary id, residual, eccentricity scatter),
+    /// every eye's, kept for the direction of the peak.
+    residuals: Vec<(usize, [f64; 4], f64)>,
 }
 
 impl ContactScratch {
@@ -248,6 +251,7 @@ impl ContactRule {
         sc: &mut ContactScratch,
     ) -> ContactEstimate {
         sc.profile.clear();
+        sc.residuals.clear();
         for (e, m) in eyes.iter().enumerate() {
             let Some(eye) = cal.get(e) else { continue };
             for (id, s, f) in boundaries(m, g) {
@@ -260,6 +264,7 @@ impl ContactRule {
                             continue;
                         };
                         let r = model.residual(&regressors(curve, s), &targets(f, eye));
+                        sc.residuals.push((id, r, model.sigma[0]));
                         (r[0] / model.sigma[0]).hypot(r[1] / model.sigma[1])
                     }
                 };
@@ -300,7 +305,7 @@ impl ContactRule {
         };
         let direction = match self.rule {
             Rule::Paper => self.direction(e, &cal[e], &eyes[e], g, id),
-            Rule::Inflink => self.residual_direction(cal, eyes, g, curve, id),
+            Rule::Inflink => Self::residual_direction(&sc.residuals, id),
         }
         .unwrap_or(0.0);
         let detected = strength > self.threshold;
@@ -351,25 +356,9 @@ impl ContactRule {
     /// inflink's direction at boundary `id`: in each eye that sees it, the axis along which the
     /// residual flattens the edge, on the side away from the residual centroid shift; the eyes'
     /// unit vectors averaged, weighted by their residuals.
-    fn residual_direction(
-        &self,
-        cal: &[EyeCalibration],
-        eyes: &[EyeMarkers],
-        g: &LinkGeometry,
-        curve: &Curve,
-        id: usize,
-    ) -> Option<f64> {
+    fn residual_direction(residuals: &[(usize, [f64; 4], f64)], id: usize) -> Option<f64> {
         let (mut sx, mut sy) = (0.0, 0.0);
-        for (e, m) in eyes.iter().enumerate() {
-            let (Some(eye), Some(Some(model))) =
-                (cal.get(e), self.shapes.get(e).and_then(|v| v.get(id)))
-            else {
-                continue;
-            };
-            let Some((_, s, f)) = boundaries(m, g).find(|b| b.0 == id) else {
-                continue;
-            };
-            let r = model.residual(&regressors(curve, s), &targets(f, eye));
+        for (_, r, sigma) in residuals.iter().filter(|r| r.0 == id) {
             // Residual eccentricity (cos 2a, sin 2a) * size with `a` the axis it stretches:
             // the flattening (minor) axis is a + pi/2, in square-pixel image angles.
             let mut theta = 0.5 * r[1].atan2(r[0]) + PI / 2.0;
@@ -377,7 +366,7 @@ impl ContactRule {
             if (theta.cos() * shift.0 + theta.sin() * shift.1) > 0.0 {
                 theta += PI;
             }
-            let w = r[0].hypot(r[1]) / model.sigma[0].max(1e-12);
+            let w = r[0].hypot(r[1]) / sigma.max(1e-12);
             // Image angle (towards +v, down) to link azimuth (towards +y, up).
             sx += w * (-theta).cos();
             sy += w * (-theta).sin();

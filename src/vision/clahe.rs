@@ -15,8 +15,8 @@ pub struct Clahe {
     tiles_y: usize,
     luts: Vec<u8>,
     padded: Vec<u8>,
-    columns: Vec<(u32, u32, f32, f32)>,
-    segments: Vec<(usize, usize)>,
+    /// Column ranges `[start, end)` sharing a tile pair, and the pair.
+    segments: Vec<(usize, usize, u32, u32)>,
     xa: Vec<f32>,
     xa1: Vec<f32>,
     /// One row's entries of the four tiles' tables around each pixel.
@@ -41,7 +41,6 @@ impl Clahe {
             tiles_y,
             luts: Vec::new(),
             padded: Vec::new(),
-            columns: Vec::new(),
             segments: Vec::new(),
             xa: Vec::new(),
             xa1: Vec::new(),
@@ -139,27 +138,21 @@ impl Clahe {
         }
         let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
         // Per-column tile pair and weights, as OpenCV precomputes them (same f32 arithmetic,
-        // so the result stays bit-exact), then the runs of columns sharing a tile pair.
-        self.columns.clear();
-        self.columns.extend((0..width).map(|x| {
+        // so the result stays bit-exact); columns sharing a tile pair form one segment.
+        self.xa.clear();
+        self.xa1.clear();
+        self.segments.clear();
+        for x in 0..width {
             let txf = x as f32 * inv_tw - 0.5;
             let tx1f = txf.floor();
             let xa = txf - tx1f;
-            let tx1 = (tx1f as isize).max(0) as usize;
-            let tx2 = ((tx1f as isize + 1) as usize).min(tx - 1);
-            (tx1 as u32, tx2 as u32, xa, 1.0 - xa)
-        }));
-        self.xa.clear();
-        self.xa.extend(self.columns.iter().map(|c| c.2));
-        self.xa1.clear();
-        self.xa1.extend(self.columns.iter().map(|c| c.3));
-        self.segments.clear();
-        let mut x0 = 0;
-        for x in 1..=width {
-            let pair = |c: &(u32, u32, f32, f32)| (c.0, c.1);
-            if x == width || pair(&self.columns[x]) != pair(&self.columns[x0]) {
-                self.segments.push((x0, x));
-                x0 = x;
+            let tx1 = (tx1f as isize).max(0) as u32;
+            let tx2 = ((tx1f as isize + 1) as u32).min(tx as u32 - 1);
+            self.xa.push(xa);
+            self.xa1.push(1.0 - xa);
+            match self.segments.last_mut() {
+                Some(seg) if (seg.2, seg.3) == (tx1, tx2) => seg.1 = x + 1,
+                _ => self.segments.push((x, x + 1, tx1, tx2)),
             }
         }
         for g in &mut self.gathered {
@@ -181,10 +174,9 @@ impl Clahe {
                 &src[y * width..(y + 1) * width],
                 &mut dst[y * width..(y + 1) * width],
             );
-            for &(a, b) in &self.segments {
+            for &(a, b, t1, t2) in &self.segments {
                 // Within a segment the four tiles are fixed: four 256-entry tables indexed by
                 // a byte need no bounds checks.
-                let (t1, t2) = (self.columns[a].0, self.columns[a].1);
                 let (p, q, r, s) = (lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2));
                 // Table reads here, one row's blending after in a loop the compiler turns
                 // into vector arithmetic.
