@@ -181,6 +181,8 @@ pub struct Identifier {
     chain: Vec<(usize, usize)>,
     /// A candidate chain, while the start is chosen.
     trial: Vec<(usize, usize)>,
+    /// Per light component, whether one of its holes holds light to walk into.
+    opens: Vec<bool>,
     measured: Vec<f64>,
     candidates: Vec<(f64, CapObservation)>,
     out: EyeMarkers,
@@ -198,6 +200,7 @@ impl Identifier {
         self.child_count.reserve(boundaries);
         self.chain.reserve(boundaries);
         self.trial.reserve(boundaries);
+        self.opens.reserve(boundaries + 1);
         self.measured.reserve(boundaries);
         self.candidates.reserve(boundaries);
         self.out.rings.reserve(rings);
@@ -267,13 +270,26 @@ impl Identifier {
         // region touching the border; when the first visible ring is cut by the border on two
         // sides (the mono camera's view), the light outside it falls apart into corner pieces
         // holding nothing, and the chain starts in the gap inside that ring.
+        // Which light components have a hole to walk into: the others (noise specks, corner
+        // pieces) have an empty chain, found without scanning the boundaries for each.
+        self.opens.clear();
+        self.opens.resize(fg.len() + 1, false);
+        for (h, b) in boundaries.iter().enumerate() {
+            if b.kind == BoundaryKind::Hole && best_child[h] != usize::MAX {
+                self.opens[b.component as usize] = true;
+            }
+        }
         let mut start = None;
         self.chain.clear();
         for (i, b) in boundaries.iter().enumerate() {
             if b.kind != BoundaryKind::Outer || b.parent.is_some() {
                 continue;
             }
-            walk(i, &mut self.trial);
+            if self.opens[b.component as usize] {
+                walk(i, &mut self.trial);
+            } else {
+                self.trial.clear();
+            }
             let better = match start {
                 None => true,
                 Some(s) => (self.trial.len(), light_area(i)) > (self.chain.len(), light_area(s)),
