@@ -19,4 +19,5 @@ pub mod geometry;
 pub mod outfile;
 pub mod recording;
 pub mod sim;
+pub mod source;
 pub mod vision;
