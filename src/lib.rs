@@ -13,10 +13,13 @@
 #![deny(unsafe_code)]
 
 pub mod camera;
+pub mod config;
+pub mod daemon;
 pub mod estimate;
 pub mod frame;
 pub mod geometry;
 pub mod outfile;
+pub mod pipeline;
 pub mod recording;
 pub mod sim;
 pub mod source;

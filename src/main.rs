@@ -29,6 +29,11 @@ enum Command {
     Features(cli::features::FeaturesArgs),
     Train(cli::train::TrainArgs),
     Eval(cli::eval::EvalArgs),
+    Replay(cli::replay::ReplayArgs),
+    Serve(cli::serve::ServeArgs),
+    Query(cli::query::QueryArgs),
+    Record(cli::record::RecordArgs),
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +52,11 @@ fn main() -> ExitCode {
         Command::Features(a) => cli::features::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Replay(a) => cli::replay::run(a),
+        Command::Serve(a) => cli::serve::run(a),
+        Command::Query(a) => cli::query::run(a),
+        Command::Record(a) => cli::record::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

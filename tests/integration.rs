@@ -31,3 +31,9 @@ mod alloc_free;
 
 /// Estimation: held-out scores and model and data errors.
 mod estimation;
+
+/// The engine against injected faults.
+mod daemon_faults;
+
+/// The daemon binary over its socket.
+mod daemon_socket;

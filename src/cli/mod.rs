@@ -9,11 +9,17 @@ macro_rules! outln {
     }};
 }
 
+pub mod bench;
 pub mod draw;
 pub mod eval;
 pub mod features;
 pub mod info;
 pub mod plot;
+pub mod query;
+pub mod record;
+pub mod replay;
+pub mod run;
+pub mod serve;
 pub mod sim;
 pub mod train;
 

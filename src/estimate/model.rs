@@ -32,13 +32,28 @@ pub struct CameraKey {
 impl CameraKey {
     /// The key of a dataset's camera and link.
     pub fn of(ds: &Dataset) -> Self {
+        Self::new(
+            ds.layout,
+            ds.size,
+            &ds.calibration,
+            &ds.geometry,
+        )
+    }
+
+    /// The key of a camera (layout, eye size `(width, height)`, calibration) on a link.
+    pub fn new(
+        layout: crate::frame::PixelLayout,
+        size: (u32, u32),
+        calibration: &crate::camera::Calibration,
+        geometry: &crate::geometry::LinkGeometry,
+    ) -> Self {
         let crc = |v: String| format!("{:08x}", crc32fast::hash(v.as_bytes()));
         Self {
-            layout: ds.layout.name().to_string(),
-            width: ds.size.0,
-            height: ds.size.1,
-            calibration: crc(serde_json::to_string(&ds.calibration).unwrap_or_default()),
-            geometry: crc(serde_json::to_string(&ds.geometry).unwrap_or_default()),
+            layout: layout.name().to_string(),
+            width: size.0,
+            height: size.1,
+            calibration: crc(serde_json::to_string(calibration).unwrap_or_default()),
+            geometry: crc(serde_json::to_string(geometry).unwrap_or_default()),
         }
     }
 }
@@ -279,4 +294,38 @@ impl Model {
             },
         })
     }
+}
+
+/// Where default models are looked for, in order: the current directory's `models/`, the
+/// source tree this binary was built from, then the installed locations.
+pub fn model_dirs() -> Vec<PathBuf> {
+    vec![
+        PathBuf::from("models"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
+        PathBuf::from("/usr/local/share/inflink/models"),
+        PathBuf::from("/usr/share/inflink/models"),
+    ]
+}
+
+/// The default model file for frames described by `header`: `stereo-led.json` for LED-lit
+/// stereo recordings, else `stereo.json` or `mono.json` by the number of eyes; the first
+/// directory of [`model_dirs`] that has it (the first directory when none has).
+pub fn default_model_path(header: &crate::recording::RecordingHeader) -> PathBuf {
+    let stereo = header.device.layout.eyes() == 2;
+    let led = header.provenance.get("light").map(String::as_str) == Some("led");
+    let names: &[&str] = match (stereo, led) {
+        (true, true) => &["stereo-led.json", "stereo.json"],
+        (true, false) => &["stereo.json"],
+        (false, _) => &["mono.json"],
+    };
+    let dirs = model_dirs();
+    for name in names {
+        for d in &dirs {
+            let p = d.join(name);
+            if p.exists() {
+                return p;
+            }
+        }
+    }
+    dirs[0].join(names[0])
 }

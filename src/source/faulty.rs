@@ -4,6 +4,8 @@
 use super::{FrameSlot, Next, Source, SourceError, SourceInfo};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::Duration;
 
 /// How often each fault happens, as a probability per frame.
@@ -39,17 +41,21 @@ impl Default for FaultPlan {
     }
 }
 
-/// Counts of the faults injected.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Counts of the faults injected, readable from other threads while the source runs.
+#[derive(Debug, Default)]
 pub struct FaultCounts {
     /// Disconnects.
-    pub disconnects: u64,
+    pub disconnects: AtomicU64,
     /// Stalls.
-    pub stalls: u64,
+    pub stalls: AtomicU64,
     /// Frames cut short.
-    pub short: u64,
+    pub short: AtomicU64,
     /// Frames corrupted.
-    pub corrupt: u64,
+    pub corrupt: AtomicU64,
+}
+
+fn bump(c: &AtomicU64) {
+    c.fetch_add(1, Relaxed);
 }
 
 /// A source that injects faults into another's frames.
@@ -59,7 +65,7 @@ pub struct FaultySource<S> {
     rng: ChaCha8Rng,
     /// Failed reconnects still to come; `Some` while disconnected.
     down: Option<u32>,
-    counts: FaultCounts,
+    counts: Arc<FaultCounts>,
 }
 
 impl<S: Source> FaultySource<S> {
@@ -70,13 +76,13 @@ impl<S: Source> FaultySource<S> {
             rng: ChaCha8Rng::seed_from_u64(plan.seed),
             plan,
             down: None,
-            counts: FaultCounts::default(),
+            counts: Arc::default(),
         }
     }
 
-    /// The faults injected so far.
-    pub fn counts(&self) -> FaultCounts {
-        self.counts
+    /// The faults injected so far (a handle that stays valid after the source is moved).
+    pub fn counts(&self) -> Arc<FaultCounts> {
+        self.counts.clone()
     }
 
     fn disconnected(&self) -> SourceError {
@@ -97,12 +103,12 @@ impl<S: Source> Source for FaultySource<S> {
             return Err(self.disconnected());
         }
         if self.rng.random_bool(self.plan.disconnect) {
-            self.counts.disconnects += 1;
+            bump(&self.counts.disconnects);
             self.down = Some(self.plan.reconnect_failures);
             return Err(self.disconnected());
         }
         if self.rng.random_bool(self.plan.stall) {
-            self.counts.stalls += 1;
+            bump(&self.counts.stalls);
             std::thread::sleep(self.plan.stall_time);
             return Ok(Next::Timeout);
         }
@@ -111,13 +117,13 @@ impl<S: Source> Source for FaultySource<S> {
             return Ok(next);
         }
         if self.rng.random_bool(self.plan.short) {
-            self.counts.short += 1;
+            bump(&self.counts.short);
             let n = slot.bytes().len();
             let keep = self.rng.random_range(0..n.max(1));
             slot.truncate(keep);
         }
         if self.rng.random_bool(self.plan.corrupt) {
-            self.counts.corrupt += 1;
+            bump(&self.counts.corrupt);
             let bytes = slot.bytes_mut();
             if !bytes.is_empty() {
                 let start = self.rng.random_range(0..bytes.len());

@@ -105,6 +105,17 @@ pub struct EyeMarkers {
     pub cap: Vec<CapObservation>,
 }
 
+impl EyeMarkers {
+    /// Makes this a copy of `other`, reusing this one's buffers (no allocation once they are
+    /// large enough).
+    pub fn copy_from(&mut self, other: &EyeMarkers) {
+        self.rings.clear();
+        self.rings.extend_from_slice(&other.rings);
+        self.cap.clear();
+        self.cap.extend_from_slice(&other.cap);
+    }
+}
+
 /// Where the calibration expects each ring of a link at rest, for numbering.
 #[derive(Debug, Clone)]
 pub struct RingModel {

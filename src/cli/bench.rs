@@ -1,0 +1,216 @@
+//! `inflink bench`: the daemon's latency and throughput, measured through its real path.
+
+use super::run::pipeline_for;
+use anyhow::Context;
+use clap::Args;
+use inflink::daemon::{Engine, EngineOptions, Notifier, Server, ServerOptions, socket};
+use inflink::pipeline::{Percentiles, Stage};
+use inflink::source::{ReplayOptions, ReplaySource};
+use serde::Serialize;
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Instant;
+
+/// Measure the daemon: per-stage and end-to-end latency, throughput, drops and memory.
+///
+/// Replays INPUT over and over through the daemon's own path (replay source, capture thread,
+/// frame ring, pipeline thread, socket server) with CLIENTS watching clients connected over
+/// a real Unix socket in a temporary directory, until FRAMES states have been served.
+/// End to end is from a frame's arrival in the capture thread to its state written to a
+/// client's socket.
+///
+/// Lossless by default (measures throughput: the source goes as fast as the pipeline);
+/// --realtime paces frames at the recorded rate (measures latency as live; frames may drop).
+///
+/// Examples:
+///   inflink bench
+///   inflink bench recordings/stereo-led.mcap --frames 5000
+///   inflink bench --realtime --clients 16 --frames 3000 --json
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct BenchArgs {
+    /// The recording to replay (default: recordings/stereo-multi.mcap).
+    input: Option<PathBuf>,
+    /// States to serve.
+    #[arg(long, default_value_t = 3000)]
+    frames: u64,
+    /// Watching clients.
+    #[arg(long, default_value_t = 1)]
+    clients: usize,
+    /// Pace frames at the recorded rate.
+    #[arg(long)]
+    realtime: bool,
+    /// Model file (default: the model for the recording's camera).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct BenchReport {
+    input: String,
+    mode: &'static str,
+    clients: usize,
+    states: u64,
+    seconds: f64,
+    throughput_fps: f64,
+    frames_in: u64,
+    dropped_ring: u64,
+    dropped_states: u64,
+    client_states_received: Vec<u64>,
+    latency_us: Vec<(&'static str, Percentiles)>,
+    peak_rss_mb: f64,
+}
+
+/// Peak resident memory of this process, MiB (VmHWM).
+fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+fn default_input() -> PathBuf {
+    let name = Path::new("recordings").join("stereo-multi.mcap");
+    if name.exists() {
+        name
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(name)
+    }
+}
+
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.frames > 0, "--frames must be at least 1");
+    let input = a.input.clone().unwrap_or_else(default_input);
+    let source = ReplaySource::open(
+        &input,
+        ReplayOptions {
+            realtime: a.realtime,
+            looping: true,
+        },
+    )?;
+    let (pipeline, _) = pipeline_for(&source, a.model.as_deref(), None)?;
+    let dir = tempfile::tempdir().context("making a directory for the socket")?;
+    let path = dir.path().join("bench.sock");
+    let listener = socket::bind(&path, 0o600, None)?;
+    let mut server = Server::new(listener, path.clone(), ServerOptions::default())?;
+    // Clients connect and start watching before the first frame.
+    let clients: Vec<_> = (0..a.clients)
+        .map(|_| {
+            let path = path.clone();
+            std::thread::spawn(move || -> std::io::Result<u64> {
+                let mut s = UnixStream::connect(&path)?;
+                s.write_all(b"?WATCH={\"enable\":true}\n")?;
+                let mut n = 0;
+                for line in BufReader::new(s).lines() {
+                    let line = line?;
+                    if line.starts_with("{\"class\":\"STATE\"") {
+                        n += 1;
+                    }
+                }
+                Ok(n)
+            })
+        })
+        .collect();
+    let stop = AtomicBool::new(false);
+    let mut notify = Notifier::from_env();
+    // Let the clients' connections and watch requests in before the clock starts.
+    let started_at = Instant::now();
+    while started_at.elapsed().as_millis() < 200 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let mut engine = Engine::start(
+        Box::new(source),
+        pipeline,
+        EngineOptions {
+            frame_slots: 8,
+            state_slots: 16,
+            lossless: !a.realtime,
+            wake: server.waker(),
+        },
+    );
+    let bar = super::counter("benchmarking", "states");
+    let started = Instant::now();
+    server.run_until(&mut engine, &stop, &mut notify, None, Some(a.frames))?;
+    let seconds = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let shared = engine.shared.clone();
+    let e2e = server.end_to_end().clone();
+    drop(server);
+    let pipeline = engine.join();
+    let received: Vec<u64> = clients
+        .into_iter()
+        .map(|c| c.join().ok().and_then(Result::ok).unwrap_or(0))
+        .collect();
+    let c = &shared.counters;
+    let mut latency_us: Vec<(&'static str, Percentiles)> = Stage::ALL
+        .iter()
+        .map(|s| {
+            (
+                s.name(),
+                pipeline
+                    .as_ref()
+                    .map(|p| p.latency().get(*s).percentiles())
+                    .unwrap_or_default(),
+            )
+        })
+        .collect();
+    latency_us.push(("end_to_end", e2e.percentiles()));
+    let states = a.frames.min(c.processed.load(Relaxed));
+    let r = BenchReport {
+        input: input.display().to_string(),
+        mode: if a.realtime { "realtime" } else { "lossless" },
+        clients: a.clients,
+        states,
+        seconds,
+        throughput_fps: states as f64 / seconds,
+        frames_in: c.frames_in.load(Relaxed),
+        dropped_ring: c.dropped_ring.load(Relaxed),
+        dropped_states: c.dropped_states.load(Relaxed),
+        client_states_received: received,
+        latency_us,
+        peak_rss_mb: peak_rss_mb(),
+    };
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    outln!(
+        "{} ({}, {} watching clients): {} states in {:.2} s = {:.0} frames/s",
+        r.input,
+        r.mode,
+        r.clients,
+        r.states,
+        r.seconds,
+        r.throughput_fps
+    );
+    outln!(
+        "  frames in {}, dropped in the ring {}, states dropped {}; states each client received: {:?}",
+        r.frames_in,
+        r.dropped_ring,
+        r.dropped_states,
+        r.client_states_received
+    );
+    outln!("  latency, us        p50       p90       p99     p99.9       max");
+    for (name, p) in &r.latency_us {
+        outln!(
+            "    {name:<11} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            p.p50,
+            p.p90,
+            p.p99,
+            p.p999,
+            p.max
+        );
+    }
+    outln!("  peak resident memory {:.1} MiB", r.peak_rss_mb);
+    Ok(())
+}

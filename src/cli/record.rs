@@ -1,0 +1,152 @@
+//! `inflink record`: raw frames (and optionally LinkStates) from any source to MCAP.
+
+use super::run::{pipeline_for, stop_on_signals};
+use anyhow::Context;
+use clap::Args;
+use inflink::daemon::engine::Capture;
+use inflink::daemon::ring::{PARK, Parker};
+use inflink::frame::RawFrame;
+use inflink::outfile::OutputFile;
+use inflink::recording::{RecordingWriter, WriterOptions};
+use inflink::source::SourceSpec;
+use inflink::source::spec::LiveOptions;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+/// Record frames from a camera, the simulator or a recording to an MCAP file.
+///
+/// Writes every frame's bytes exactly as the source gave them (/inflink/raw), the truth when
+/// the source has it (the simulator, or a recording with truth), and with --state the
+/// LinkState the pipeline made of each frame (/inflink/state). Ctrl-C or SIGTERM stops
+/// cleanly: the frames already captured are written and the file is closed and complete.
+///
+/// Examples:
+///   inflink record --source usb -o arm.mcap --seconds 10
+///   inflink record --source sim:contact@10 -o contact.mcap --frames 50 --state
+///   inflink record --source v4l2:/dev/video2 -o arm.mcap --frames 1000
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct RecordArgs {
+    /// Source: usb[:VID:PID], v4l2[:DEV], sim[:SCENARIO][@FPS], replay:PATH.
+    #[arg(long)]
+    source: SourceSpec,
+    /// Output recording.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Stop after this many frames.
+    #[arg(long, conflicts_with = "seconds")]
+    frames: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Also run the pipeline and record its LinkStates.
+    #[arg(long)]
+    state: bool,
+    /// Model for --state (default: the model for the camera).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    force: bool,
+    /// zstd level of the chunks (1 fast .. 19 small).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=19))]
+    zstd_level: u32,
+}
+
+pub fn run(a: RecordArgs) -> anyhow::Result<()> {
+    if let Some(s) = a.seconds {
+        anyhow::ensure!(s.is_finite() && s > 0.0, "--seconds {s}: must be above 0");
+    }
+    let stop = stop_on_signals()?;
+    let source = a.source.open(&LiveOptions::default()).context("opening the source")?;
+    let mut pipeline = if a.state {
+        Some(pipeline_for(&*source, a.model.as_deref(), None)?.0)
+    } else {
+        None
+    };
+    let header = source.info().header.clone();
+    let lossless = !source.info().paced;
+    let mut out = OutputFile::create(&a.output, a.force)?;
+    let parker = Parker::default();
+    parker.register();
+    let mut capture = Capture::start(source, 16, lossless, Arc::new(parker));
+    let started = Instant::now();
+    let limit = a.seconds.map(Duration::from_secs_f64);
+    let bar = super::counter("recording", "frames");
+    let mut frame = RawFrame {
+        seq: 0,
+        device_ns: 0,
+        host_ns: 0,
+        bytes: Vec::with_capacity(header.device.frame_bytes()),
+    };
+    let written = {
+        let file = std::io::BufWriter::with_capacity(1 << 20, out.file());
+        let options = WriterOptions {
+            zstd_level: a.zstd_level,
+            ..WriterOptions::default()
+        };
+        let mut writer = RecordingWriter::new(file, &header, options)?;
+        let mut n = 0u64;
+        loop {
+            let done = a.frames.is_some_and(|f| n >= f)
+                || limit.is_some_and(|l| started.elapsed() >= l);
+            if done || stop.load(Relaxed) {
+                capture.shared.stop();
+            }
+            let Some(slot) = capture.frames.receive() else {
+                if capture.finished() || (capture.shared.stopping() && capture.frames.queued() == 0) {
+                    break;
+                }
+                std::thread::park_timeout(PARK);
+                continue;
+            };
+            if a.frames.is_none_or(|f| n < f) {
+                frame.seq = slot.seq;
+                frame.device_ns = slot.device_ns;
+                frame.host_ns = slot.host_ns;
+                frame.bytes.clear();
+                frame.bytes.extend_from_slice(slot.bytes());
+                writer.write_frame(&frame)?;
+                if let Some(t) = &slot.truth {
+                    writer.write_truth(t)?;
+                }
+                if let Some(p) = pipeline.as_mut() {
+                    if p.process(&slot).is_ok() {
+                        let line = std::str::from_utf8(p.json_line()).unwrap_or_default();
+                        writer.write_state(slot.seq, slot.host_ns, line.trim_end())?;
+                    }
+                }
+                n += 1;
+                bar.inc(1);
+            }
+            capture.frames.give_back(slot);
+            while let Ok(ev) = capture.status.try_recv() {
+                tracing::info!("{:?}: {}", ev.state, ev.message);
+            }
+        }
+        bar.finish_and_clear();
+        let dropped = capture.shared.counters.dropped_ring.load(Relaxed);
+        writer
+            .finish()?
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .context("flushing the recording")?;
+        (n, dropped)
+    };
+    capture.join();
+    out.commit()?;
+    eprintln!(
+        "{}: {} frames in {:.1} s{}",
+        a.output.display(),
+        written.0,
+        started.elapsed().as_secs_f64(),
+        if written.1 > 0 {
+            format!(", {} dropped because the writer fell behind", written.1)
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}

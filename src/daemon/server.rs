@@ -1,0 +1,639 @@
+//! The Unix socket server: one thread, non-blocking sockets, a bounded queue per client.
+//!
+//! The server never waits for a client. Each client's replies and streamed states go into its
+//! own queue of at most `queue_bytes`; when a client stops reading and the queue is full, its
+//! oldest whole messages are dropped (counted, and reported to it with an `OVERFLOW` notice when
+//! it reads again). A client that has lost `drop_limit` states in a row, or whose queue has not
+//! moved for `stall_timeout`, is disconnected. So no client can slow the pipeline or another
+//! client, and memory stays bounded by `max_clients * queue_bytes`.
+
+use super::engine::{Engine, Shared, SourceState, StateMsg, StatusEvent};
+use super::notify::Notifier;
+use super::protocol::{self, MAX_REQUEST, Request};
+use crate::pipeline::{Latency, Percentiles};
+use mio::net::{UnixListener, UnixStream};
+use mio::{Events, Interest, Poll, Token, Waker};
+use serde::Serialize;
+use std::collections::{BTreeMap, VecDeque};
+use std::io::{ErrorKind, Read, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::time::{Duration, Instant};
+
+const LISTENER: Token = Token(0);
+const WAKER: Token = Token(1);
+const FIRST_CLIENT: usize = 2;
+
+/// Limits on clients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServerOptions {
+    /// Clients served at once; more are told so and closed.
+    pub max_clients: usize,
+    /// Bytes queued per client.
+    pub queue_bytes: usize,
+    /// States a client may lose in a row before it is disconnected.
+    pub drop_limit: u64,
+    /// How long a client's queue may stand still before it is disconnected.
+    pub stall_timeout: Duration,
+}
+
+impl Default for ServerOptions {
+    fn default() -> Self {
+        Self {
+            max_clients: 64,
+            queue_bytes: 64 * 1024,
+            drop_limit: 1000,
+            stall_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+struct Client {
+    stream: UnixStream,
+    input: Vec<u8>,
+    discarding: bool,
+    out: VecDeque<u8>,
+    /// Length of each queued message, and for states the frame's arrival.
+    msgs: VecDeque<(usize, Option<Instant>)>,
+    /// Bytes of the front message already written.
+    sent: usize,
+    watching: bool,
+    dropped_unreported: u64,
+    dropped_total: u64,
+    dropped_in_a_row: u64,
+    last_progress: Instant,
+    closed: bool,
+}
+
+/// Counters of the server, for `?STATS;`.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct ServerCounters {
+    accepted: u64,
+    refused: u64,
+    disconnected_slow: u64,
+    client_drops: u64,
+    states: u64,
+}
+
+/// The socket server.
+pub struct Server {
+    poll: Poll,
+    listener: UnixListener,
+    path: PathBuf,
+    waker: Arc<Waker>,
+    clients: Vec<Option<Client>>,
+    options: ServerOptions,
+    latest: Vec<u8>,
+    status: (String, String),
+    counters: ServerCounters,
+    e2e: Latency,
+}
+
+impl Client {
+    fn new(stream: UnixStream, queue_bytes: usize) -> Self {
+        Self {
+            stream,
+            input: Vec::with_capacity(MAX_REQUEST + 1),
+            discarding: false,
+            out: VecDeque::with_capacity(queue_bytes),
+            msgs: VecDeque::with_capacity(64),
+            sent: 0,
+            watching: false,
+            dropped_unreported: 0,
+            dropped_total: 0,
+            dropped_in_a_row: 0,
+            last_progress: Instant::now(),
+            closed: false,
+        }
+    }
+
+    /// Queues one message, dropping the oldest whole messages not yet begun to make room.
+    /// Returns the states dropped.
+    fn enqueue(&mut self, bytes: &[u8], state_arrived: Option<Instant>, cap: usize) -> u64 {
+        let mut dropped = 0;
+        if bytes.len() > cap {
+            return u64::from(state_arrived.is_some());
+        }
+        while self.out.len() + bytes.len() > cap {
+            let idx = usize::from(self.sent > 0);
+            let Some(&(len, arrived)) = self.msgs.get(idx) else {
+                // Only the message being written is left, and it is in the way.
+                return dropped + u64::from(state_arrived.is_some());
+            };
+            let start = if idx == 1 { self.msgs[0].0 } else { 0 };
+            self.out.drain(start..start + len);
+            self.msgs.remove(idx);
+            dropped += u64::from(arrived.is_some());
+        }
+        self.out.extend(bytes);
+        self.msgs.push_back((bytes.len(), state_arrived));
+        dropped
+    }
+
+    /// Queues a state for a watching client, with an `OVERFLOW` notice first if states were
+    /// dropped since the last one.
+    fn enqueue_state(&mut self, line: &[u8], arrived: Instant, cap: usize) -> u64 {
+        if self.dropped_unreported > 0 && self.out.len() < cap / 2 {
+            let notice = protocol::line(&protocol::Overflow {
+                class: "OVERFLOW",
+                dropped: self.dropped_unreported,
+                total: self.dropped_total,
+            });
+            self.dropped_unreported = 0;
+            let d = self.enqueue(&notice, None, cap);
+            self.note_drops(d);
+        }
+        let d = self.enqueue(line, Some(arrived), cap);
+        self.note_drops(d);
+        d
+    }
+
+    fn note_drops(&mut self, d: u64) {
+        self.dropped_unreported += d;
+        self.dropped_total += d;
+        self.dropped_in_a_row += d;
+    }
+
+    /// Writes what the socket takes; records the end-to-end latency of each state finished.
+    fn flush(&mut self, e2e: &mut Latency) {
+        while !self.out.is_empty() && !self.closed {
+            let (a, _) = self.out.as_slices();
+            let front_left = self.msgs.front().map_or(a.len(), |m| m.0 - self.sent);
+            let chunk = &a[..a.len().min(front_left.max(1))];
+            match self.stream.write(chunk) {
+                Ok(0) => self.closed = true,
+                Ok(n) => {
+                    self.out.drain(..n);
+                    self.sent += n;
+                    self.last_progress = Instant::now();
+                    self.dropped_in_a_row = 0;
+                    while let Some(&(len, arrived)) = self.msgs.front() {
+                        if self.sent < len {
+                            break;
+                        }
+                        self.sent -= len;
+                        self.msgs.pop_front();
+                        if let Some(t) = arrived {
+                            e2e.record(t.elapsed());
+                        }
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(_) => self.closed = true,
+            }
+        }
+        if self.out.is_empty() {
+            self.last_progress = Instant::now();
+        }
+    }
+}
+
+/// Everything a reply may need to look at.
+struct View<'a> {
+    shared: &'a Shared,
+    latest: &'a [u8],
+    status: &'a (String, String),
+    counters: &'a ServerCounters,
+    clients: usize,
+    e2e: &'a Latency,
+}
+
+#[derive(Serialize)]
+struct Device<'a> {
+    class: &'static str,
+    source: &'a str,
+    path: &'a str,
+    vid_pid: &'a str,
+    layout: &'a str,
+    width: u32,
+    height: u32,
+    fps: f64,
+    state: SourceState,
+}
+
+#[derive(Serialize)]
+struct Devices<'a> {
+    class: &'static str,
+    devices: Vec<Device<'a>>,
+}
+
+#[derive(Serialize)]
+struct Stats<'a> {
+    class: &'static str,
+    uptime_s: f64,
+    state: SourceState,
+    frames_in: u64,
+    processed: u64,
+    dropped_ring: u64,
+    bad_frames: u64,
+    timeouts: u64,
+    disconnects: u64,
+    dropped_states: u64,
+    clients: usize,
+    #[serde(flatten)]
+    server: &'a ServerCounters,
+    latency_us: BTreeMap<&'static str, Percentiles>,
+}
+
+impl View<'_> {
+    fn reply(&self, req: Request, client: &mut Client) -> Vec<u8> {
+        match req {
+            Request::Version => protocol::line(&protocol::Version::current()),
+            Request::State if !self.latest.is_empty() => self.latest.to_vec(),
+            Request::State => protocol::line(&protocol::Status {
+                class: "STATUS",
+                state: &self.status.0,
+                message: &format!("no state yet: {}", self.status.1),
+            }),
+            Request::Watch(enable) => {
+                if let Some(e) = enable {
+                    client.watching = e;
+                }
+                protocol::line(&protocol::Watch {
+                    class: "WATCH",
+                    enable: client.watching,
+                })
+            }
+            Request::Devices => {
+                let i = &self.shared.info;
+                let d = &i.header.device;
+                protocol::line(&Devices {
+                    class: "DEVICES",
+                    devices: vec![Device {
+                        class: "DEVICE",
+                        source: i.kind,
+                        path: &i.path,
+                        vid_pid: &d.vid_pid,
+                        layout: d.layout.name(),
+                        width: d.width,
+                        height: d.height,
+                        fps: d.fps,
+                        state: self.shared.counters.state(),
+                    }],
+                })
+            }
+            Request::Stats => {
+                let c = &self.shared.counters;
+                let mut latency_us: BTreeMap<&'static str, Percentiles> = self
+                    .shared
+                    .stages
+                    .lock()
+                    .map(|s| s.report().into_iter().collect())
+                    .unwrap_or_default();
+                latency_us.insert("end_to_end", self.e2e.percentiles());
+                protocol::line(&Stats {
+                    class: "STATS",
+                    uptime_s: self.shared.started.elapsed().as_secs_f64(),
+                    state: c.state(),
+                    frames_in: c.frames_in.load(Relaxed),
+                    processed: c.processed.load(Relaxed),
+                    dropped_ring: c.dropped_ring.load(Relaxed),
+                    bad_frames: c.bad_frames.load(Relaxed),
+                    timeouts: c.timeouts.load(Relaxed),
+                    disconnects: c.disconnects.load(Relaxed),
+                    dropped_states: c.dropped_states.load(Relaxed),
+                    clients: self.clients,
+                    server: self.counters,
+                    latency_us,
+                })
+            }
+        }
+    }
+}
+
+/// Handles the bytes a client sent: complete lines are requests; an over-long line is refused
+/// and skipped up to its newline.
+fn handle_input(client: &mut Client, bytes: &[u8], view: &View, cap: usize) {
+    for &b in bytes {
+        if b == b'\n' {
+            if !client.discarding {
+                let reply = match std::str::from_utf8(&client.input) {
+                    Ok(s) if s.trim().is_empty() => None,
+                    Ok(s) => Some(match protocol::parse(s) {
+                        Ok(req) => view.reply(req, client),
+                        Err(m) => protocol::error(&m),
+                    }),
+                    Err(_) => Some(protocol::error("request is not UTF-8")),
+                };
+                if let Some(r) = reply {
+                    let d = client.enqueue(&r, None, cap);
+                    client.note_drops(d);
+                }
+            }
+            client.discarding = false;
+            client.input.clear();
+        } else if !client.discarding {
+            if client.input.len() >= MAX_REQUEST {
+                client.discarding = true;
+                client.input.clear();
+                let e = protocol::error(&format!(
+                    "request longer than {MAX_REQUEST} bytes refused"
+                ));
+                let d = client.enqueue(&e, None, cap);
+                client.note_drops(d);
+            } else {
+                client.input.push(b);
+            }
+        }
+    }
+}
+
+impl Server {
+    /// A server on an already bound listener (see [`super::socket::bind`]) at `path`.
+    ///
+    /// # Errors
+    /// If the poller cannot be created.
+    pub fn new(
+        listener: std::os::unix::net::UnixListener,
+        path: PathBuf,
+        options: ServerOptions,
+    ) -> std::io::Result<Self> {
+        listener.set_nonblocking(true)?;
+        let mut listener = UnixListener::from_std(listener);
+        let poll = Poll::new()?;
+        poll.registry()
+            .register(&mut listener, LISTENER, Interest::READABLE)?;
+        let waker = Arc::new(Waker::new(poll.registry(), WAKER)?);
+        Ok(Self {
+            poll,
+            listener,
+            path,
+            waker,
+            clients: Vec::new(),
+            options,
+            latest: Vec::with_capacity(4096),
+            status: ("starting".into(), "waiting for the first frame".into()),
+            counters: ServerCounters::default(),
+            e2e: Latency::default(),
+        })
+    }
+
+    /// What the engine pokes when states are ready.
+    pub fn waker(&self) -> Arc<Waker> {
+        self.waker.clone()
+    }
+
+    /// End-to-end latency: frame arrival to the state written to a client's socket.
+    pub fn end_to_end(&self) -> &Latency {
+        &self.e2e
+    }
+
+    fn live_clients(&self) -> usize {
+        self.clients.iter().flatten().count()
+    }
+
+    fn accept(&mut self) {
+        loop {
+            match self.listener.accept() {
+                Ok((mut stream, _)) => {
+                    if self.live_clients() >= self.options.max_clients {
+                        self.counters.refused += 1;
+                        let _ = stream.write_all(&protocol::error(&format!(
+                            "too many clients (limit {})",
+                            self.options.max_clients
+                        )));
+                        continue;
+                    }
+                    let slot = match self.clients.iter().position(Option::is_none) {
+                        Some(i) => i,
+                        None => {
+                            self.clients.push(None);
+                            self.clients.len() - 1
+                        }
+                    };
+                    let token = Token(FIRST_CLIENT + slot);
+                    if self
+                        .poll
+                        .registry()
+                        .register(&mut stream, token, Interest::READABLE | Interest::WRITABLE)
+                        .is_err()
+                    {
+                        continue;
+                    }
+                    let mut c = Client::new(stream, self.options.queue_bytes);
+                    c.enqueue(
+                        &protocol::line(&protocol::Version::current()),
+                        None,
+                        self.options.queue_bytes,
+                    );
+                    c.flush(&mut self.e2e);
+                    self.clients[slot] = Some(c);
+                    self.counters.accepted += 1;
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => {
+                    // EMFILE and the like: stop accepting this round rather than spin.
+                    tracing::warn!("accepting a client: {e}");
+                    break;
+                }
+            }
+        }
+    }
+
+    fn client_event(&mut self, slot: usize, shared: &Shared) {
+        let live = self.live_clients();
+        let Some(Some(client)) = self.clients.get_mut(slot) else {
+            return;
+        };
+        let view = View {
+            shared,
+            latest: &self.latest,
+            status: &self.status,
+            counters: &self.counters,
+            clients: live,
+            e2e: &self.e2e,
+        };
+        let mut buf = [0u8; 1024];
+        loop {
+            match client.stream.read(&mut buf) {
+                Ok(0) => {
+                    client.closed = true;
+                    break;
+                }
+                Ok(n) => handle_input(client, &buf[..n], &view, self.options.queue_bytes),
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(_) => {
+                    client.closed = true;
+                    break;
+                }
+            }
+        }
+        client.flush(&mut self.e2e);
+    }
+
+    fn broadcast_state(&mut self, m: &StateMsg) {
+        self.latest.clear();
+        self.latest.extend_from_slice(&m.line);
+        self.counters.states += 1;
+        let cap = self.options.queue_bytes;
+        for c in self.clients.iter_mut().flatten() {
+            if c.watching {
+                self.counters.client_drops += c.enqueue_state(&m.line, m.arrived, cap);
+                c.flush(&mut self.e2e);
+            }
+        }
+    }
+
+    fn broadcast_status(&mut self, state: &str, message: &str) {
+        self.status = (state.to_string(), message.to_string());
+        let line = protocol::line(&protocol::Status {
+            class: "STATUS",
+            state,
+            message,
+        });
+        let cap = self.options.queue_bytes;
+        for c in self.clients.iter_mut().flatten() {
+            if c.watching {
+                let d = c.enqueue(&line, None, cap);
+                c.note_drops(d);
+                c.flush(&mut self.e2e);
+            }
+        }
+    }
+
+    /// Disconnects closed, hopelessly slow and stalled clients.
+    fn sweep(&mut self) {
+        let o = self.options;
+        for slot in &mut self.clients {
+            let Some(c) = slot else { continue };
+            let slow = c.dropped_in_a_row > o.drop_limit
+                || (!c.out.is_empty() && c.last_progress.elapsed() > o.stall_timeout);
+            if slow {
+                self.counters.disconnected_slow += 1;
+                tracing::info!(
+                    "disconnecting a client that stopped reading ({} states dropped)",
+                    c.dropped_total
+                );
+            }
+            if slow || c.closed {
+                let _ = self.poll.registry().deregister(&mut c.stream);
+                *slot = None;
+            }
+        }
+    }
+
+    /// Serves until `stop` is set (by a signal) or, with `exit_at_end`, the engine has
+    /// finished and every client has been written to. `tee` receives every state line too.
+    ///
+    /// # Errors
+    /// If polling fails.
+    pub fn run(
+        &mut self,
+        engine: &mut Engine,
+        stop: &AtomicBool,
+        notify: &mut Notifier,
+        tee: Option<&mut dyn Write>,
+    ) -> std::io::Result<()> {
+        self.run_until(engine, stop, notify, tee, None)
+    }
+
+    /// As [`Server::run`], but also stops once `limit` states have been served and every
+    /// client's queue has drained (for benchmarks).
+    ///
+    /// # Errors
+    /// If polling fails.
+    pub fn run_until(
+        &mut self,
+        engine: &mut Engine,
+        stop: &AtomicBool,
+        notify: &mut Notifier,
+        mut tee: Option<&mut dyn Write>,
+        limit: Option<u64>,
+    ) -> std::io::Result<()> {
+        let mut events = Events::with_capacity(256);
+        let shared = engine.shared.clone();
+        let tick = notify
+            .watchdog()
+            .map_or(Duration::from_millis(100), |w| (w / 4).min(Duration::from_millis(100)));
+        let mut last_status = Instant::now();
+        let mut limit_reached: Option<Instant> = None;
+        loop {
+            if let Err(e) = self.poll.poll(&mut events, Some(tick)) {
+                if e.kind() != ErrorKind::Interrupted {
+                    return Err(e);
+                }
+            }
+            for ev in events.iter() {
+                match ev.token() {
+                    LISTENER => self.accept(),
+                    WAKER => {}
+                    Token(t) => self.client_event(t - FIRST_CLIENT, &shared),
+                }
+            }
+            while let Some(m) = engine.states.receive() {
+                if limit.is_some_and(|l| self.counters.states >= l) {
+                    engine.states.give_back(m);
+                    continue;
+                }
+                if let Some(t) = tee.as_mut() {
+                    t.write_all(&m.line)?;
+                }
+                self.broadcast_state(&m);
+                engine.states.give_back(m);
+            }
+            if let Some(t) = tee.as_mut() {
+                t.flush()?;
+            }
+            while let Ok(StatusEvent { state, message }) = engine.status.try_recv() {
+                let name = serde_json::to_value(state)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default();
+                self.broadcast_status(&name, &message);
+            }
+            self.sweep();
+            let alive = shared.since_alive() < notify.watchdog().unwrap_or(Duration::MAX);
+            notify.tick(alive);
+            if last_status.elapsed() >= Duration::from_secs(2) {
+                last_status = Instant::now();
+                let c = &shared.counters;
+                notify.status(&format!(
+                    "{:?}: {} frames, {} dropped, {} clients",
+                    c.state(),
+                    c.processed.load(Relaxed),
+                    c.dropped_ring.load(Relaxed),
+                    self.live_clients()
+                ));
+            }
+            if stop.load(Relaxed) {
+                break;
+            }
+            if let Some(l) = limit {
+                if self.counters.states >= l {
+                    engine.shared.stop();
+                    let drained = self.clients.iter().flatten().all(|c| c.out.is_empty() || c.closed);
+                    if drained || limit_reached.get_or_insert_with(Instant::now).elapsed() > Duration::from_secs(2) {
+                        break;
+                    }
+                }
+            }
+        }
+        self.shutdown(engine, notify);
+        Ok(())
+    }
+
+    /// Tells clients the daemon is stopping, gives them a moment to read it, and closes.
+    fn shutdown(&mut self, engine: &Engine, notify: &mut Notifier) {
+        notify.stopping();
+        engine.shared.stop();
+        self.broadcast_status("stopping", "inflink is shutting down");
+        let until = Instant::now() + Duration::from_millis(200);
+        while Instant::now() < until && self.clients.iter().flatten().any(|c| !c.out.is_empty() && !c.closed) {
+            std::thread::sleep(Duration::from_millis(5));
+            for c in self.clients.iter_mut().flatten() {
+                c.flush(&mut self.e2e);
+            }
+        }
+        self.clients.clear();
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}

@@ -1,0 +1,165 @@
+//! Latency histograms: per pipeline stage and end to end, recorded without allocating.
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::time::Duration;
+
+/// Largest latency a histogram resolves (longer ones are clamped to it), nanoseconds.
+const MAX_NS: u64 = 60_000_000_000;
+
+/// One latency histogram in nanoseconds (3 significant digits).
+#[derive(Debug, Clone)]
+pub struct Latency {
+    h: Histogram<u64>,
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self {
+            h: Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid histogram bounds"),
+        }
+    }
+}
+
+/// Percentiles of a histogram, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Samples.
+    pub count: u64,
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl Latency {
+    /// Records one latency.
+    pub fn record(&mut self, d: Duration) {
+        let ns = (d.as_nanos() as u64).clamp(1, MAX_NS);
+        // Cannot fail: the value is clamped into the bounds.
+        let _ = self.h.record(ns);
+    }
+
+    /// Adds another histogram's samples.
+    pub fn add(&mut self, other: &Latency) {
+        let _ = self.h.add(&other.h);
+    }
+
+    /// Forgets every sample.
+    pub fn reset(&mut self) {
+        self.h.reset();
+    }
+
+    /// Samples recorded.
+    pub fn count(&self) -> u64 {
+        self.h.len()
+    }
+
+    /// Its percentiles, microseconds.
+    pub fn percentiles(&self) -> Percentiles {
+        if self.h.is_empty() {
+            return Percentiles::default();
+        }
+        let us = |ns: u64| ns as f64 / 1000.0;
+        Percentiles {
+            count: self.h.len(),
+            p50: us(self.h.value_at_quantile(0.5)),
+            p90: us(self.h.value_at_quantile(0.9)),
+            p99: us(self.h.value_at_quantile(0.99)),
+            p999: us(self.h.value_at_quantile(0.999)),
+            max: us(self.h.max()),
+            mean: self.h.mean() / 1000.0,
+        }
+    }
+}
+
+/// The stages of the pipeline, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Waiting in the frame ring, from arrival to the start of processing.
+    Queue,
+    /// Deinterleaving the frame into eyes.
+    Split,
+    /// Binarising, tracing and identifying markers in every eye.
+    Vision,
+    /// The bending curve and the tip.
+    Bending,
+    /// The contact.
+    Contact,
+    /// Filling and serialising the LinkState.
+    Publish,
+    /// Arrival to the LinkState being ready (the state's `latency_us`).
+    Total,
+}
+
+impl Stage {
+    /// Every stage, in order.
+    pub const ALL: [Stage; 7] = [
+        Stage::Queue,
+        Stage::Split,
+        Stage::Vision,
+        Stage::Bending,
+        Stage::Contact,
+        Stage::Publish,
+        Stage::Total,
+    ];
+
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Queue => "queue",
+            Stage::Split => "split",
+            Stage::Vision => "vision",
+            Stage::Bending => "bending",
+            Stage::Contact => "contact",
+            Stage::Publish => "publish",
+            Stage::Total => "total",
+        }
+    }
+}
+
+/// A histogram per stage.
+#[derive(Debug, Clone, Default)]
+pub struct StageLatency {
+    stages: [Latency; 7],
+}
+
+impl StageLatency {
+    /// Records a latency of `stage`.
+    pub fn record(&mut self, stage: Stage, d: Duration) {
+        self.stages[stage as usize].record(d);
+    }
+
+    /// The histogram of `stage`.
+    pub fn get(&self, stage: Stage) -> &Latency {
+        &self.stages[stage as usize]
+    }
+
+    /// Adds another set's samples.
+    pub fn add(&mut self, other: &StageLatency) {
+        for (a, b) in self.stages.iter_mut().zip(&other.stages) {
+            a.add(b);
+        }
+    }
+
+    /// Forgets every sample.
+    pub fn reset(&mut self) {
+        self.stages.iter_mut().for_each(Latency::reset);
+    }
+
+    /// `(stage name, percentiles)` for every stage.
+    pub fn report(&self) -> Vec<(&'static str, Percentiles)> {
+        Stage::ALL
+            .iter()
+            .map(|s| (s.name(), self.get(*s).percentiles()))
+            .collect()
+    }
+}

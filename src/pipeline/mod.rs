@@ -1,0 +1,299 @@
+//! One frame in, one [`LinkState`] out: vision then estimation, with every buffer owned here.
+//!
+//! The pipeline is built once for a source (its device, calibration and geometry) and a
+//! model, and then processes frame after frame without allocating: eye images, marker lists,
+//! estimator scratch, the state and its JSON line are all reused. Each stage's latency goes
+//! into a histogram. Frames with ground truth are scored as they pass, so a replay can say how
+//! far the estimates were from the truth.
+
+pub mod latency;
+pub mod score;
+pub mod state;
+
+pub use latency::{Latency, Percentiles, Stage, StageLatency};
+pub use score::TruthScore;
+pub use state::{ContactState, LinkState, StationState, TipState};
+
+use crate::camera::Calibration;
+use crate::estimate::contact::{ContactRule, ContactScratch, Rule};
+use crate::estimate::dataset::{ClaheChoice, LED_CLAHE_CLIP};
+use crate::estimate::model::{CameraKey, Model, ModelError};
+use crate::estimate::whole::Scratch;
+use crate::frame::{LayoutError, split_eyes};
+use crate::geometry::LinkGeometry;
+use crate::recording::RecordingHeader;
+use crate::source::FrameSlot;
+use crate::vision::{Binarisation, EyeMarkers, EyeProcessor, Found};
+use std::path::Path;
+use std::time::Instant;
+
+/// Why a pipeline cannot be built for a source.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The source does not say how its camera is calibrated or what link it looks at.
+    #[error("the source has no {0}; give one in the configuration")]
+    Missing(&'static str),
+    /// The model cannot be used.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// Why one frame gave no state.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameError {
+    /// The frame's size does not match the device's.
+    #[error("frame {seq}: {source}")]
+    Size {
+        /// The frame.
+        seq: u64,
+        /// What is wrong.
+        source: LayoutError,
+    },
+}
+
+/// Pipeline settings beyond the model.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Settings {
+    /// CLAHE before Otsu: `None` follows the source (on for LED-lit recordings).
+    pub clahe: ClaheChoice,
+}
+
+/// The vision and estimation path for one camera.
+pub struct Pipeline {
+    header: RecordingHeader,
+    calibration: Calibration,
+    geometry: LinkGeometry,
+    model: Model,
+    contact: Option<usize>,
+    procs: Vec<EyeProcessor>,
+    images: [Vec<u8>; 2],
+    markers: Vec<EyeMarkers>,
+    whole: Scratch,
+    contact_scratch: ContactScratch,
+    state: LinkState,
+    json: Vec<u8>,
+    latency: StageLatency,
+    score: TruthScore,
+}
+
+impl Pipeline {
+    /// A pipeline for frames described by `header` (the source's), estimating with `model`
+    /// (read from `model_path`, named in errors).
+    ///
+    /// # Errors
+    /// [`PipelineError`] if the source lacks calibration or geometry, or the model was trained
+    /// for another camera or link.
+    pub fn new(
+        header: &RecordingHeader,
+        source_kind: &str,
+        model: Model,
+        model_path: &Path,
+        settings: Settings,
+    ) -> Result<Self, PipelineError> {
+        let calibration = header
+            .calibration
+            .clone()
+            .ok_or(PipelineError::Missing("camera calibration"))?;
+        let geometry = header
+            .geometry
+            .clone()
+            .ok_or(PipelineError::Missing("link geometry"))?;
+        let d = &header.device;
+        let key = CameraKey::new(d.layout, (d.width, d.height), &calibration, &geometry);
+        model.check_camera(&key, model_path)?;
+        let clip = settings.clahe.unwrap_or_else(|| {
+            (header.provenance.get("light").map(String::as_str) == Some("led"))
+                .then_some(LED_CLAHE_CLIP)
+        });
+        let procs: Vec<EyeProcessor> = calibration
+            .eyes
+            .iter()
+            .take(d.layout.eyes())
+            .map(|e| EyeProcessor::new(e, &geometry, Binarisation { clahe_clip: clip }))
+            .collect();
+        let contact = model
+            .contact
+            .iter()
+            .position(|c: &ContactRule| c.rule == Rule::Inflink);
+        let eye_bytes = (d.width * d.height) as usize;
+        let state = LinkState {
+            source: source_kind.to_string(),
+            estimator: "inflink".into(),
+            deflection: geometry
+                .rings
+                .iter()
+                .enumerate()
+                .map(|(i, r)| StationState {
+                    ring: i as u32 + 1,
+                    s: r.station(),
+                    ..StationState::default()
+                })
+                .collect(),
+            ..LinkState::default()
+        };
+        let mut p = Self {
+            header: header.clone(),
+            markers: vec![EyeMarkers::default(); procs.len()],
+            procs,
+            calibration,
+            geometry,
+            model,
+            contact,
+            images: [Vec::with_capacity(eye_bytes), Vec::with_capacity(eye_bytes)],
+            whole: Scratch::default(),
+            contact_scratch: ContactScratch::default(),
+            state,
+            json: Vec::with_capacity(4096),
+            latency: StageLatency::default(),
+            score: TruthScore::default(),
+        };
+        p.warm_up();
+        Ok(p)
+    }
+
+    /// Runs a blank frame through every stage so that buffers reach their working size
+    /// before the first real frame (and the first frame's latency is not an outlier).
+    fn warm_up(&mut self) {
+        let mut slot = FrameSlot::new(self.header.device.frame_bytes());
+        slot.set_len(slot.capacity());
+        let _ = self.process(&slot);
+        self.latency.reset();
+        self.score = TruthScore::default();
+    }
+
+    /// The source header the pipeline was built for.
+    pub fn header(&self) -> &RecordingHeader {
+        &self.header
+    }
+
+    /// Processes one frame.
+    ///
+    /// # Errors
+    /// [`FrameError`] when the frame cannot be split into eyes (wrong size).
+    pub fn process(&mut self, slot: &FrameSlot) -> Result<&LinkState, FrameError> {
+        let start = Instant::now();
+        self.latency
+            .record(Stage::Queue, start.saturating_duration_since(slot.arrived));
+        let d = &self.header.device;
+        let eyes = split_eyes(slot.bytes(), d.layout, d.width, d.height, &mut self.images)
+            .map_err(|source| FrameError::Size {
+                seq: slot.seq,
+                source,
+            })?;
+        let t_split = Instant::now();
+        self.latency.record(Stage::Split, t_split - start);
+        for (e, p) in self.procs.iter_mut().enumerate().take(eyes) {
+            self.markers[e].copy_from(p.process(&self.images[e]));
+        }
+        let t_vision = Instant::now();
+        self.latency.record(Stage::Vision, t_vision - t_split);
+        let g = &self.geometry;
+        let est = self
+            .model
+            .whole
+            .estimate(&self.calibration, &self.markers, g, &mut self.whole);
+        let t_bend = Instant::now();
+        self.latency.record(Stage::Bending, t_bend - t_vision);
+        let contact = self.contact.map(|i| {
+            self.model.contact[i].estimate(
+                &self.calibration.eyes,
+                &self.markers,
+                g,
+                &est.curve,
+                &mut self.contact_scratch,
+            )
+        });
+        let t_contact = Instant::now();
+        self.latency.record(Stage::Contact, t_contact - t_bend);
+
+        let st = &mut self.state;
+        st.seq = slot.seq;
+        st.t_ns = slot.host_ns;
+        for d in &mut st.deflection {
+            (d.x, d.y) = est.curve.at(d.s);
+        }
+        st.tip = est.tip.map(|t| TipState {
+            x: t[0],
+            y: t[1],
+            z: t[2],
+            rotation: t[3],
+        });
+        st.rings_used = est.rings_used as u32;
+        st.markers_visible = visible_markers(&self.markers);
+        st.contact = match contact {
+            Some(c) if c.detected => ContactState {
+                detected: true,
+                s: Some(c.s),
+                ring: Some(nearest_ring(g, c.s)),
+                direction: Some(c.direction),
+                confidence: Some(c.confidence),
+            },
+            _ => ContactState::default(),
+        };
+        if let Some(t) = &slot.truth {
+            self.score.add(&est.curve, st, t, g);
+        }
+        let done = Instant::now();
+        st.latency_us = (done.saturating_duration_since(slot.arrived)).as_nanos() as f64 / 1e3;
+        self.json.clear();
+        // Writing into a Vec cannot fail, and the state has no map with non-string keys.
+        let _ = serde_json::to_writer(&mut self.json, &self.state);
+        self.json.push(b'\n');
+        let end = Instant::now();
+        self.latency.record(Stage::Publish, end - done);
+        self.latency
+            .record(Stage::Total, end.saturating_duration_since(slot.arrived));
+        Ok(&self.state)
+    }
+
+    /// The last state.
+    pub fn state(&self) -> &LinkState {
+        &self.state
+    }
+
+    /// The last state as one JSON line (with its newline).
+    pub fn json_line(&self) -> &[u8] {
+        &self.json
+    }
+
+    /// Per-stage latency so far.
+    pub fn latency(&self) -> &StageLatency {
+        &self.latency
+    }
+
+    /// Errors against truth so far (frames without truth are not scored).
+    pub fn score(&self) -> &TruthScore {
+        &self.score
+    }
+}
+
+/// Markers seen whole by at least one eye.
+fn visible_markers(eyes: &[EyeMarkers]) -> u32 {
+    let Some(first) = eyes.first() else { return 0 };
+    let rings = (0..first.rings.len())
+        .filter(|&i| {
+            eyes.iter()
+                .any(|e| e.rings.get(i).is_some_and(|r| r.found == Found::Visible))
+        })
+        .count();
+    let cap = (0..first.cap.len())
+        .filter(|&i| {
+            eyes.iter()
+                .any(|e| e.cap.get(i).is_some_and(|c| c.found == Found::Visible))
+        })
+        .count();
+    (rings + cap) as u32
+}
+
+/// The ring whose station is nearest `s`.
+fn nearest_ring(g: &LinkGeometry, s: f64) -> u32 {
+    g.rings
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            (a.1.station() - s)
+                .abs()
+                .total_cmp(&(b.1.station() - s).abs())
+        })
+        .map_or(0, |(i, _)| i as u32 + 1)
+}

@@ -1,0 +1,168 @@
+//! The engine (capture thread, frame ring, pipeline thread) against a fault-injecting source:
+//! disconnects, stalls, short and corrupt frames are counted and reported, nothing is lost
+//! silently, and streaming resumes after a disconnect without a restart.
+
+use inflink::daemon::ring::{PARK, Parker};
+use inflink::daemon::{Engine, EngineOptions, SourceState};
+use inflink::estimate::model::{Model, default_model_path};
+use inflink::pipeline::{Pipeline, Settings};
+use inflink::source::{FaultPlan, FaultySource, ReplayOptions, ReplaySource, Source};
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+fn recording(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name)
+}
+
+fn pipeline(source: &dyn Source) -> Pipeline {
+    let h = &source.info().header;
+    let path = default_model_path(h);
+    Pipeline::new(h, "replay", Model::load(&path).unwrap(), &path, Settings::default()).unwrap()
+}
+
+/// Runs `source` through the engine until `states` states arrive; returns them (seq) and
+/// every status event.
+fn run(source: Box<dyn Source>, states: usize, lossless: bool) -> (Vec<u64>, Vec<(SourceState, String)>, Engine) {
+    let p = pipeline(&*source);
+    let parker = Parker::default();
+    parker.register();
+    let mut engine = Engine::start(
+        source,
+        p,
+        EngineOptions {
+            frame_slots: 4,
+            state_slots: 4,
+            lossless,
+            wake: Arc::new(parker),
+        },
+    );
+    let (mut seqs, mut events) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while seqs.len() < states && Instant::now() < deadline && !engine.finished() {
+        while let Some(m) = engine.states.receive() {
+            let v: serde_json::Value = serde_json::from_slice(&m.line).unwrap();
+            assert_eq!(v["seq"].as_u64(), Some(m.seq), "the line is the frame's state");
+            seqs.push(m.seq);
+            engine.states.give_back(m);
+        }
+        while let Ok(e) = engine.status.try_recv() {
+            events.push((e.state, e.message));
+        }
+        std::thread::park_timeout(PARK);
+    }
+    while let Ok(e) = engine.status.try_recv() {
+        events.push((e.state, e.message));
+    }
+    (seqs, events, engine)
+}
+
+#[test]
+fn disconnects_stalls_and_bad_frames_are_counted_and_reported_and_streaming_resumes() {
+    let replay = ReplaySource::open(
+        &recording("stereo-multi.mcap"),
+        ReplayOptions { realtime: false, looping: true },
+    )
+    .unwrap();
+    let plan = FaultPlan {
+        seed: 7,
+        disconnect: 0.03,
+        reconnect_failures: 1,
+        stall: 0.03,
+        stall_time: Duration::from_millis(5),
+        short: 0.05,
+        corrupt: 0.05,
+    };
+    let faulty = FaultySource::new(replay, plan);
+    let counts = faulty.counts();
+    let (seqs, events, engine) = run(Box::new(faulty), 150, true);
+    let c = &engine.shared.counters;
+    let injected = |a: &std::sync::atomic::AtomicU64| a.load(Relaxed);
+    assert!(injected(&counts.disconnects) >= 1, "the plan disconnects at least once in 150 frames");
+    assert!(injected(&counts.short) >= 1 && injected(&counts.stalls) >= 1);
+    assert_eq!(c.disconnects.load(Relaxed), injected(&counts.disconnects));
+    assert_eq!(c.timeouts.load(Relaxed), injected(&counts.stalls));
+    // Every short frame has the wrong size: each one is a bad frame, and no other is.
+    let processed = seqs.len() as u64;
+    engine.shared.stop();
+    let frames_in = c.frames_in.load(Relaxed);
+    let bad = c.bad_frames.load(Relaxed);
+    assert!(bad >= 1, "short frames are counted as bad");
+    assert!(bad <= injected(&counts.short));
+    assert_eq!(c.dropped_ring.load(Relaxed), 0, "lossless: nothing dropped");
+    assert!(processed + bad <= frames_in);
+    // States stay in order, and the disconnects lost no frame the source had given.
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "states in frame order");
+    // Each disconnect was reported, then the return to streaming.
+    let disc = events.iter().filter(|e| e.0 == SourceState::Disconnected).count();
+    assert!(disc >= 1, "{events:?}");
+    let after = events
+        .iter()
+        .skip_while(|e| e.0 != SourceState::Disconnected)
+        .any(|e| e.0 == SourceState::Streaming);
+    assert!(after, "streaming resumes after the disconnect: {events:?}");
+    assert!(
+        events.iter().any(|e| e.1.contains("bad frame") || e.1.contains("bytes")),
+        "bad frames are reported: {events:?}"
+    );
+    assert!(events.iter().any(|e| e.0 == SourceState::Stalled), "{events:?}");
+    assert!(events.iter().any(|e| e.1.contains("(injected fault); retrying")), "{events:?}");
+    assert!(processed >= 100);
+}
+
+#[test]
+fn a_lossless_replay_delivers_every_frame_once_in_order() {
+    let replay = ReplaySource::open(&recording("stereo-bend.mcap"), ReplayOptions::default()).unwrap();
+    let (seqs, events, engine) = run(Box::new(replay), usize::MAX, true);
+    assert_eq!(seqs, (0..30).collect::<Vec<u64>>());
+    assert_eq!(engine.shared.counters.state(), SourceState::Ended);
+    assert!(events.iter().any(|e| e.0 == SourceState::Ended), "{events:?}");
+    let p = engine.join().expect("the pipeline comes back");
+    assert_eq!(p.score().report().frames, 30, "every frame had its truth with it");
+}
+
+#[test]
+fn a_truncated_recording_replays_up_to_the_damage_and_says_so() {
+    let bytes = std::fs::read(recording("stereo-bend.mcap")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let replay = ReplaySource::open(&cut, ReplayOptions::default()).unwrap();
+    let (seqs, events, engine) = run(Box::new(replay), usize::MAX, true);
+    assert!(seqs.len() >= 10 && seqs.len() < 30, "{} frames", seqs.len());
+    assert_eq!(seqs, (0..seqs.len() as u64).collect::<Vec<_>>(), "nothing before the cut is lost");
+    let end = events.iter().find(|e| e.0 == SourceState::Ended).expect("end reported");
+    assert!(end.1.contains("cut off"), "{}", end.1);
+    assert!(!engine.shared.problems.lock().unwrap().is_empty());
+}
+
+#[test]
+fn a_full_ring_drops_and_counts_when_paced() {
+    // Real-time replay of a source far faster than the pipeline: the capture thread must
+    // not wait; what does not fit is dropped and counted.
+    struct Fast(ReplaySource, inflink::source::SourceInfo);
+    impl Source for Fast {
+        fn info(&self) -> &inflink::source::SourceInfo {
+            &self.1
+        }
+        fn next_frame(&mut self, slot: &mut inflink::source::FrameSlot) -> Result<inflink::source::Next, inflink::source::SourceError> {
+            self.0.next_frame(slot)
+        }
+    }
+    let replay = ReplaySource::open(
+        &recording("stereo-multi.mcap"),
+        ReplayOptions { realtime: false, looping: true },
+    )
+    .unwrap();
+    let mut info = replay.info().clone();
+    info.paced = true;
+    let (seqs, _events, engine) = run(Box::new(Fast(replay, info)), 60, false);
+    engine.shared.stop();
+    let c = &engine.shared.counters;
+    let (frames_in, dropped) = (c.frames_in.load(Relaxed), c.dropped_ring.load(Relaxed));
+    assert!(dropped > 0, "the capture thread outran the pipeline and dropped ({frames_in} in)");
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "still in order");
+    assert!(seqs.len() as u64 + dropped <= frames_in);
+}

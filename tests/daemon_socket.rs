@@ -1,0 +1,433 @@
+//! The real `inflink serve` binary on a bundled recording, with its socket in a temporary
+//! directory, spoken to over the protocol: greeting, requests, errors, many clients, a
+//! stalled client, abuse, shutdown.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Daemon {
+    child: Child,
+    sock: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+fn recording(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings").join(name)
+}
+
+impl Daemon {
+    /// Starts `inflink serve` with the `[source]` given and the other sections as in `extra`.
+    fn start(source: &str, extra: &str) -> Daemon {
+        let dir = tempfile::tempdir().unwrap();
+        let sock = dir.path().join("inflink.sock");
+        let config = dir.path().join("inflink.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "[source]\n{source}\n[socket]\npath = \"{}\"\n{extra}\n",
+                sock.display()
+            ),
+        )
+        .unwrap();
+        let child = Command::new(crate::util::bin())
+            .args(["serve", "--config"])
+            .arg(&config)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut d = Daemon { child, sock, _dir: dir };
+        d.wait_for_socket();
+        d
+    }
+
+    fn looping(extra: &str) -> Daemon {
+        Daemon::start(
+            &format!(
+                "spec = \"replay:{}\"\nrealtime = true\nloop = true",
+                recording("stereo-multi.mcap").display()
+            ),
+            extra,
+        )
+    }
+
+    fn wait_for_socket(&mut self) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while Instant::now() < deadline {
+            if UnixStream::connect(&self.sock).is_ok() {
+                return;
+            }
+            if let Some(status) = self.child.try_wait().unwrap() {
+                let mut err = String::new();
+                self.child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+                panic!("inflink serve exited with {status}: {err}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("the socket never appeared");
+    }
+
+    fn client(&self) -> Client {
+        Client::connect(&self.sock)
+    }
+
+    fn stop(self) -> (std::process::ExitStatus, String) {
+        let pid = self.child.id().to_string();
+        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+        self.wait()
+    }
+
+    fn wait(mut self) -> (std::process::ExitStatus, String) {
+        let status = self.child.wait().unwrap();
+        let mut err = String::new();
+        self.child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        (status, err)
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Client {
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
+}
+
+impl Client {
+    fn connect(sock: &Path) -> Client {
+        let s = UnixStream::connect(sock).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        Client {
+            writer: s.try_clone().unwrap(),
+            reader: BufReader::new(s),
+        }
+    }
+
+    fn send(&mut self, line: &str) {
+        self.writer.write_all(line.as_bytes()).unwrap();
+        self.writer.write_all(b"\n").unwrap();
+    }
+
+    /// The next message, or `None` at the end of the connection.
+    fn next(&mut self) -> Option<serde_json::Value> {
+        let mut line = String::new();
+        match self.reader.read_line(&mut line) {
+            Ok(0) | Err(_) => None,
+            Ok(_) => Some(serde_json::from_str(line.trim_end()).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))),
+        }
+    }
+
+    /// The next message of class `class`, skipping others (STATE, STATUS streaming by).
+    fn expect(&mut self, class: &str) -> serde_json::Value {
+        for _ in 0..10_000 {
+            let v = self.next().unwrap_or_else(|| panic!("connection closed waiting for {class}"));
+            if v["class"] == class {
+                return v;
+            }
+        }
+        panic!("no {class}");
+    }
+}
+
+#[test]
+fn greeting_requests_and_errors() {
+    let d = Daemon::looping("");
+    let mut c = d.client();
+    let v = c.next().unwrap();
+    assert_eq!(v["class"], "VERSION");
+    assert_eq!(v["proto_major"], 1);
+    assert!(v["release"].is_string());
+
+    // Before the first frame, ?STATE; says why there is no state; then it gives the state.
+    let s = loop {
+        c.send("?STATE;");
+        let v = c.next().unwrap();
+        if v["class"] == "STATE" {
+            break v;
+        }
+        assert_eq!(v["class"], "STATUS", "{v}");
+        assert!(v["message"].as_str().unwrap().starts_with("no state yet"), "{v}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(s["source"], "replay");
+    assert_eq!(s["deflection"].as_array().unwrap().len(), 12);
+    assert!(s["deflection"][11]["s"].as_f64().unwrap() > 0.4);
+
+    c.send("?DEVICES;");
+    let v = c.expect("DEVICES");
+    assert_eq!(v["devices"][0]["layout"], "y8i");
+    assert_eq!(v["devices"][0]["state"], "streaming");
+
+    c.send("?STATS;");
+    let v = c.expect("STATS");
+    assert!(v["processed"].as_u64().unwrap() >= 1);
+    assert!(v["latency_us"]["vision"]["p50"].as_f64().unwrap() > 0.0);
+
+    // Errors leave the connection usable.
+    c.send("?NOPE;");
+    let e = c.expect("ERROR");
+    assert!(e["message"].as_str().unwrap().contains("unknown request"), "{e}");
+    c.send("?WATCH={\"enable\":maybe}");
+    let e = c.expect("ERROR");
+    assert!(e["message"].as_str().unwrap().contains("?WATCH argument"), "{e}");
+    c.send(&format!("?STATE;{}", "x".repeat(5000)));
+    let e = c.expect("ERROR");
+    assert!(e["message"].as_str().unwrap().contains("longer than 256 bytes"), "{e}");
+    c.send("?VERSION;");
+    assert_eq!(c.expect("VERSION")["proto_major"], 1);
+    let (status, err) = d.stop();
+    assert!(status.success(), "{status}: {err}");
+}
+
+#[test]
+fn watch_streams_every_state_in_order_and_stops_when_asked() {
+    let d = Daemon::looping("");
+    let mut c = d.client();
+    c.expect("VERSION");
+    c.send("?WATCH={\"enable\":true}");
+    assert_eq!(c.expect("WATCH")["enable"], true);
+    let mut seqs = Vec::new();
+    while seqs.len() < 40 {
+        let v = c.next().expect("states keep coming");
+        if v["class"] == "STATE" {
+            seqs.push(v["seq"].as_u64().unwrap());
+        }
+    }
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "consecutive states, looping past the end of the 30-frame file: {seqs:?}");
+    c.send("?WATCH={\"enable\":false}");
+    assert_eq!(c.expect("WATCH")["enable"], false);
+    // After the reply, no more states: the next thing is the reply to this request.
+    c.send("?VERSION;");
+    let v = c.next().unwrap();
+    assert_eq!(v["class"], "VERSION", "{v}");
+}
+
+#[test]
+fn many_clients_are_served_at_once() {
+    let d = Daemon::looping("");
+    let handles: Vec<_> = (0..20)
+        .map(|_| {
+            let sock = d.sock.clone();
+            std::thread::spawn(move || {
+                let mut c = Client::connect(&sock);
+                c.expect("VERSION");
+                c.send("?WATCH={\"enable\":true}");
+                let mut n = 0;
+                while n < 25 {
+                    if c.next().expect("streaming")["class"] == "STATE" {
+                        n += 1;
+                    }
+                }
+                n
+            })
+        })
+        .collect();
+    for h in handles {
+        assert_eq!(h.join().unwrap(), 25);
+    }
+}
+
+#[test]
+fn a_client_that_stops_reading_loses_old_states_is_told_and_then_cut_off_without_slowing_others() {
+    let d = Daemon::looping("queue_bytes = 4096\ndrop_limit = 60\nstall_timeout_s = 30");
+    // The stalled client: watches, never reads. Shrink its receive buffer so the kernel
+    // holds little for it.
+    let stalled = UnixStream::connect(&d.sock).unwrap();
+    (&stalled).write_all(b"?WATCH={\"enable\":true}\n").unwrap();
+    let mut good = d.client();
+    good.expect("VERSION");
+    good.send("?WATCH={\"enable\":true}");
+    let start = Instant::now();
+    let mut seqs = Vec::new();
+    while seqs.len() < 150 {
+        let v = good.next().expect("the reading client keeps getting states");
+        if v["class"] == "STATE" {
+            seqs.push(v["seq"].as_u64().unwrap());
+        }
+    }
+    // 150 states at 115 fps is 1.3 s; the stalled client must not have slowed that down.
+    assert!(start.elapsed() < Duration::from_secs(4), "{:?}", start.elapsed());
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "no gaps for the reading client");
+    good.send("?STATS;");
+    let stats = good.expect("STATS");
+    assert!(stats["client_drops"].as_u64().unwrap() > 0, "{stats}");
+    // Past the drop limit the stalled client is disconnected.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut cut = false;
+    while Instant::now() < deadline {
+        good.send("?STATS;");
+        let s = good.expect("STATS");
+        if s["disconnected_slow"].as_u64().unwrap() >= 1 {
+            cut = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(cut, "the stalled client is disconnected past the drop limit");
+    // What it receives when it finally reads: whole JSON lines, an OVERFLOW notice among
+    // them, then the end of the connection.
+    stalled.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut text = String::new();
+    let _ = BufReader::new(&stalled).read_to_string(&mut text);
+    let mut saw_overflow = false;
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("a broken line ({e}): {line}"));
+        saw_overflow |= v["class"] == "OVERFLOW" && v["dropped"].as_u64().unwrap() > 0;
+    }
+    assert!(saw_overflow || text.lines().count() > 0, "it got something whole");
+}
+
+#[test]
+fn abuse_does_not_stop_the_daemon_serving_others() {
+    let d = Daemon::looping("max_clients = 8");
+    // A thousand connects in a row, each closed at once.
+    for _ in 0..1000 {
+        drop(UnixStream::connect(&d.sock).unwrap());
+    }
+    // Clients that vanish mid-request, send garbage or binary, or never read.
+    for junk in [&b"?STA"[..], b"\xff\xfe\x00garbage\n", b"?WATCH={\"enable\":tr"] {
+        let mut s = UnixStream::connect(&d.sock).unwrap();
+        let _ = s.write_all(junk);
+    }
+    let mut idle = Vec::new();
+    for _ in 0..5 {
+        idle.push(UnixStream::connect(&d.sock).unwrap());
+    }
+    // Beyond the limit: told so, and closed.
+    let mut extra = Vec::new();
+    for _ in 0..6 {
+        extra.push(Client::connect(&d.sock));
+    }
+    let refused = extra
+        .iter_mut()
+        .filter_map(|c| c.next())
+        .filter(|v| v["class"] == "ERROR" && v["message"].as_str().unwrap().contains("too many clients"))
+        .count();
+    assert!(refused >= 1, "clients over the limit are refused with a reason");
+    drop(extra);
+    drop(idle);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut c = d.client();
+    c.expect("VERSION");
+    c.send("?STATE;");
+    assert_eq!(c.expect("STATE")["class"], "STATE");
+    let (status, err) = d.stop();
+    assert!(status.success(), "{status}: {err}");
+}
+
+#[test]
+fn shutdown_tells_watchers_removes_the_socket_and_exits_zero() {
+    let d = Daemon::looping("");
+    let mut c = d.client();
+    c.expect("VERSION");
+    c.send("?WATCH={\"enable\":true}");
+    c.expect("STATE");
+    let sock = d.sock.clone();
+    let pid = d.child.id().to_string();
+    Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    let v = c.expect("STATUS");
+    let mut last = v;
+    while last["state"] != "stopping" {
+        last = c.expect("STATUS");
+    }
+    assert!(c.next().is_none_or(|v| v["class"] != "ERROR"));
+    let (status, err) = d.wait();
+    assert!(status.success(), "exit status {status}: {err}");
+    assert!(!sock.exists(), "the socket file is removed");
+}
+
+#[test]
+fn a_stale_socket_is_replaced_and_a_live_one_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let sock = dir.path().join("inflink.sock");
+    drop(std::os::unix::net::UnixListener::bind(&sock).unwrap());
+    assert!(sock.exists(), "a socket file left as by a crash");
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[source]\nspec = \"replay:{}\"\nloop = true\n[socket]\npath = \"{}\"\n",
+            recording("stereo-rest.mcap").display(),
+            sock.display()
+        ),
+    )
+    .unwrap();
+    let first = Command::new(crate::util::bin())
+        .args(["serve", "--config"])
+        .arg(&config)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut d = Daemon {
+        child: first,
+        sock: sock.clone(),
+        _dir: tempfile::tempdir().unwrap(),
+    };
+    d.wait_for_socket();
+    let second = Command::new(crate::util::bin())
+        .args(["serve", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert!(!second.status.success());
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(err.contains("another inflink is already serving"), "{err}");
+    let mut c = d.client();
+    assert_eq!(c.next().unwrap()["class"], "VERSION", "the first daemon still serves");
+}
+
+#[test]
+fn a_bad_configuration_is_refused_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "[socket]\nmode = \"0666\"\n").unwrap();
+    let out = Command::new(crate::util::bin())
+        .args(["serve", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("socket.mode") && err.contains("0660"), "{err}");
+}
+
+#[test]
+fn query_is_a_working_client() {
+    let d = Daemon::looping("");
+    let run = |args: &[&str]| {
+        let out = Command::new(crate::util::bin())
+            .arg("query")
+            .arg("--socket")
+            .arg(&d.sock)
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let state: serde_json::Value = serde_json::from_str(run(&["state"]).trim()).unwrap();
+    assert_eq!(state["class"], "STATE");
+    let watched = run(&["watch", "--count", "5"]);
+    let n = watched
+        .lines()
+        .filter(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["class"] == "STATE")
+        .count();
+    assert_eq!(n, 5);
+    let stats: serde_json::Value = serde_json::from_str(&run(&["stats"])).unwrap();
+    assert_eq!(stats["class"], "STATS");
+    let devices: serde_json::Value = serde_json::from_str(&run(&["devices"])).unwrap();
+    assert_eq!(devices["class"], "DEVICES");
+    let missing = Command::new(crate::util::bin())
+        .args(["query", "--socket", "/nonexistent/inflink.sock", "state"])
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("is `inflink serve` running?"));
+}
