@@ -20,4 +20,5 @@ pub mod outfile;
 pub mod recording;
 pub mod sim;
 pub mod source;
+pub mod uvc;
 pub mod vision;
