@@ -10,6 +10,7 @@ pub mod faulty;
 pub mod replay;
 pub mod sim;
 pub mod spec;
+pub mod usb;
 
 use crate::recording::{RecordingError, RecordingHeader, Truth};
 use std::time::{Duration, Instant};
@@ -18,6 +19,7 @@ pub use faulty::{FaultPlan, FaultySource};
 pub use replay::{ReplayOptions, ReplaySource};
 pub use sim::SimSource;
 pub use spec::SourceSpec;
+pub use usb::{UsbCamera, UsbError, UsbMode, UsbSource, list_devices};
 
 /// One frame buffer, allocated once and reused for frame after frame.
 #[derive(Debug)]

@@ -2,7 +2,7 @@
 //!
 //! `replay:PATH` (or just a path), `sim[:SCENARIO][@FPS]`, `usb[:VID:PID]`, `v4l2[:DEVICE]`.
 
-use super::{ReplayOptions, ReplaySource, SimSource, Source, SourceError};
+use super::{ReplayOptions, ReplaySource, SimSource, Source, SourceError, UsbMode, UsbSource};
 use crate::camera::Calibration;
 use crate::geometry::LinkGeometry;
 use crate::sim::{Scenario, ScenarioParams, SimConfig};
@@ -181,7 +181,8 @@ impl SourceSpec {
                     config, *scenario, params, *fps, None,
                 )?))
             }
-            Self::Usb { .. } | Self::V4l2 { .. } => Err(SourceError::Open(
+            Self::Usb { id } => Ok(Box::new(UsbSource::open(*id, UsbMode::default(), live)?)),
+            Self::V4l2 { .. } => Err(SourceError::Open(
                 "live camera backends are not built into this inflink yet".into(),
             )),
         }
