@@ -23,4 +23,5 @@ pub mod pipeline;
 pub mod recording;
 pub mod sim;
 pub mod source;
+pub mod uvc;
 pub mod vision;
