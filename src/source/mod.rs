@@ -10,6 +10,8 @@ pub mod faulty;
 pub mod replay;
 pub mod sim;
 pub mod spec;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;
 
 use crate::recording::{RecordingError, RecordingHeader, Truth};
 use std::time::{Duration, Instant};
@@ -18,6 +20,8 @@ pub use faulty::{FaultPlan, FaultySource};
 pub use replay::{ReplayOptions, ReplaySource};
 pub use sim::SimSource;
 pub use spec::SourceSpec;
+#[cfg(feature = "v4l2")]
+pub use v4l2::{V4l2Options, V4l2Source};
 
 /// One frame buffer, allocated once and reused for frame after frame.
 #[derive(Debug)]

@@ -6,7 +6,7 @@ use super::{ReplayOptions, ReplaySource, SimSource, Source, SourceError};
 use crate::camera::Calibration;
 use crate::geometry::LinkGeometry;
 use crate::sim::{Scenario, ScenarioParams, SimConfig};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -181,9 +181,66 @@ impl SourceSpec {
                     config, *scenario, params, *fps, None,
                 )?))
             }
-            Self::Usb { .. } | Self::V4l2 { .. } => Err(SourceError::Open(
+            Self::Usb { .. } => Err(SourceError::Open(
                 "live camera backends are not built into this inflink yet".into(),
             )),
+            Self::V4l2 { device } => open_v4l2(device, live),
         }
+    }
+}
+
+/// The Debian packages that building with `--features v4l2` needs beyond a Rust toolchain:
+/// the `v4l` crate generates its kernel bindings with bindgen, which loads libclang (and
+/// clang's own headers) and reads `<linux/videodev2.h>`.
+pub const V4L2_BUILD_PACKAGES: &str = "libclang-dev and linux-libc-dev";
+
+#[cfg(feature = "v4l2")]
+fn open_v4l2(device: &Path, live: &LiveOptions) -> Result<Box<dyn Source>, SourceError> {
+    let options = super::v4l2::V4l2Options::from_live(live);
+    Ok(Box::new(super::v4l2::V4l2Source::open(
+        device, options, live,
+    )?))
+}
+
+#[cfg(not(feature = "v4l2"))]
+fn open_v4l2(device: &Path, _live: &LiveOptions) -> Result<Box<dyn Source>, SourceError> {
+    Err(SourceError::Open(format!(
+        "v4l2:{}: built without V4L2: rebuild with --features v4l2 (needs Debian packages \
+         {V4L2_BUILD_PACKAGES})",
+        device.display()
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v4l2_error(device: &str) -> String {
+        let spec: SourceSpec = format!("v4l2:{device}").parse().unwrap();
+        match spec.open(&LiveOptions::default()) {
+            Ok(_) => panic!("{device} opened"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    #[cfg(not(feature = "v4l2"))]
+    fn v4l2_without_the_feature_says_how_to_get_it() {
+        let m = v4l2_error("/dev/video0");
+        assert_eq!(
+            m,
+            "v4l2:/dev/video0: built without V4L2: rebuild with --features v4l2 (needs Debian \
+             packages libclang-dev and linux-libc-dev)"
+        );
+    }
+
+    #[test]
+    #[cfg(feature = "v4l2")]
+    fn v4l2_spec_opens_the_v4l2_backend() {
+        let m = v4l2_error("/dev/inflink-test-no-such-video7");
+        assert!(
+            m.starts_with("/dev/inflink-test-no-such-video7: no such device node"),
+            "{m}"
+        );
     }
 }
