@@ -12,8 +12,11 @@
 //! counter, kept increasing across stream restarts and reconnects so that gaps mean frames the
 //! driver dropped.
 //!
-//! A stall (no frame within [`V4l2Options::frame_timeout`]) returns [`Next::Timeout`]; an
-//! unplugged camera (`ENODEV`, `EIO`) returns [`SourceError::Disconnected`], after which
+//! A stall (no frame within [`V4l2Options::frame_timeout`], waited for with `poll(2)` on the
+//! node) returns [`Next::Timeout`] and the stream goes on; if the stall came before the first
+//! frame, the first frame after it is dropped unread (a limit of `v4l` 0.14's stream API, whose
+//! `next()` cannot resume after a timed-out wait without it). An unplugged camera
+//! (`ENODEV`, `EIO`) returns [`SourceError::Disconnected`], after which
 //! [`Source::reconnect`] re-opens the node (use udev's stable `/dev/video-inflink` link, see
 //! `udev/99-inflink.rules`, as the kernel may give a re-plugged camera another number).
 //!
@@ -47,6 +50,7 @@ use v4l::{Device, Format, FourCC};
 const VIDEO4LINUX_MAJOR: u32 = 81;
 
 // Linux errno values (asm-generic/errno-base.h), as `io::Error::raw_os_error` gives them.
+const EPERM: i32 = 1;
 const EIO: i32 = 5;
 const ENXIO: i32 = 6;
 const EAGAIN: i32 = 11;
@@ -185,14 +189,30 @@ pub struct V4l2Source {
     seq: SeqCounter,
     error_frames: u64,
     short_frames: u64,
+    late_start_drops: u64,
 }
 
-/// A mapped buffer set and whether a first frame has come (after which the source holds one
-/// dequeued buffer and waits for the next one itself).
+/// A mapped buffer set, and who holds its buffers.
 struct Streaming {
     stream: MmapStream<'static>,
     handle: Arc<Handle>,
-    holding: bool,
+    phase: Phase,
+}
+
+/// Where a stream is. `v4l` 0.14's `next()` gives the driver back the buffer it holds before it
+/// waits for the next one, and does so again on the next call after a wait that timed out,
+/// which the driver refuses (EINVAL: the buffer is queued already). So the source waits itself
+/// (poll on the fd) before calling `next()`, and tracks which buffers the driver has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Buffers mapped, not yet streaming: the first `next()` queues them all, starts the stream
+    /// and waits (bounded by the stream's own timeout).
+    Mapped,
+    /// Streaming, and the driver has every buffer (the first wait timed out): the next buffer
+    /// to come is dequeued and dropped, unread, so that `next()` has one to give back.
+    DriverHasAll,
+    /// Streaming, and the source holds the last frame's buffer.
+    Holding,
 }
 
 /// Why the node could not be opened; `gone` when the device is absent rather than unusable.
@@ -249,6 +269,7 @@ impl V4l2Source {
             seq: SeqCounter::default(),
             error_frames: 0,
             short_frames: 0,
+            late_start_drops: 0,
         })
     }
 
@@ -262,6 +283,13 @@ impl V4l2Source {
             device: self.path.display().to_string(),
             reason: reason.to_string(),
         }
+    }
+
+    /// An unexpected streaming error: the stream is dropped (a new one is mapped at the next
+    /// call) and the error is fatal.
+    fn stream_failed(&mut self, e: io::Error) -> SourceError {
+        release(self.stream.take());
+        SourceError::Open(format!("{}: streaming failed: {e}", self.path.display()))
     }
 
     /// Drops the stream and the device node (after a disconnect).
@@ -298,7 +326,7 @@ impl V4l2Source {
         self.stream = Some(Streaming {
             stream,
             handle,
-            holding: false,
+            phase: Phase::Mapped,
         });
         Ok(())
     }
@@ -346,9 +374,7 @@ impl Source for V4l2Source {
         }
         let timeout = self.options.frame_timeout;
         let streaming = self.stream.as_mut().expect("started above");
-        if streaming.holding {
-            // `v4l`'s `next()` gives back the buffer it holds before it waits, and after a
-            // timeout inside it would give it back twice (EINVAL). So wait here, holding it.
+        if streaming.phase != Phase::Mapped {
             match Self::wait_readable(&streaming.handle, timeout) {
                 Ok(true) => {}
                 Ok(false) => return Ok(Next::Timeout),
@@ -359,6 +385,31 @@ impl Source for V4l2Source {
                 }
             }
         }
+        if streaming.phase == Phase::DriverHasAll {
+            match CaptureStream::dequeue(&mut streaming.stream) {
+                Ok(_) => {
+                    streaming.phase = Phase::Holding;
+                    self.late_start_drops += 1;
+                    // The next frame is at most one frame period away.
+                    match Self::wait_readable(&streaming.handle, timeout) {
+                        Ok(true) => {}
+                        Ok(false) => return Ok(Next::Timeout),
+                        Err(e) => {
+                            let e = self.disconnected(format!("poll: {e}"));
+                            self.close();
+                            return Err(e);
+                        }
+                    }
+                }
+                Err(e) if is_disconnect(&e) => {
+                    let e = self.disconnected(e);
+                    self.close();
+                    return Err(e);
+                }
+                Err(e) if is_no_frame(&e) => return Ok(Next::Timeout),
+                Err(e) => return Err(self.stream_failed(e)),
+            }
+        }
         let result = streaming.stream.next().map(|(bytes, meta)| {
             let host_ns = host_now_ns();
             let arrived = Instant::now();
@@ -367,7 +418,7 @@ impl Source for V4l2Source {
         });
         match result {
             Ok((filled, meta, used, host_ns, arrived)) => {
-                streaming.holding = true;
+                streaming.phase = Phase::Holding;
                 slot.seq = self.seq.next(meta.sequence);
                 slot.device_ns = timeval_ns(meta.timestamp.sec, meta.timestamp.usec);
                 slot.host_ns = host_ns;
@@ -387,19 +438,13 @@ impl Source for V4l2Source {
                 self.close();
                 Err(e)
             }
-            Err(e) if e.kind() == io::ErrorKind::TimedOut || e.raw_os_error() == Some(EAGAIN) => {
-                // No frame since streaming started. `next()` has given every buffer to the
-                // driver, so it cannot be called again: map a fresh set next time.
-                release(self.stream.take());
+            Err(e) if is_no_frame(&e) => {
+                // `next()` gave its buffer (or, on the first call, all of them) to the driver
+                // and then found no frame.
+                streaming.phase = Phase::DriverHasAll;
                 Ok(Next::Timeout)
             }
-            Err(e) => {
-                release(self.stream.take());
-                Err(SourceError::Open(format!(
-                    "{}: streaming failed: {e}",
-                    self.path.display()
-                )))
-            }
+            Err(e) => Err(self.stream_failed(e)),
         }
     }
 
@@ -449,8 +494,20 @@ impl Source for V4l2Source {
                 self.info.header.device.frame_bytes()
             ));
         }
+        if self.late_start_drops > 0 {
+            out.push(format!(
+                "{}: {} times the first frame came after the frame deadline and was dropped",
+                self.path.display(),
+                self.late_start_drops
+            ));
+        }
         out
     }
+}
+
+/// Whether a wait for a frame ended without one (timeout, or nothing to dequeue).
+fn is_no_frame(e: &io::Error) -> bool {
+    e.kind() == io::ErrorKind::TimedOut || e.raw_os_error() == Some(EAGAIN)
 }
 
 /// Whether a V4L2 error means the device has gone away.
@@ -503,6 +560,11 @@ fn open_device(path: &Path, options: &V4l2Options) -> Result<(Device, Negotiated
         let hint = match e.raw_os_error() {
             Some(EACCES) => {
                 " (the service user needs the camera's group: see udev/99-inflink.rules)"
+            }
+            Some(EPERM) => {
+                " (a device policy forbids it: under systemd, DeviceAllow=char-video4linux \
+                 counts only if the videodev module was loaded when the service started; \
+                 restart it, or load videodev at boot)"
             }
             Some(EBUSY) => " (another program is streaming from it: `fuser -v` shows which)",
             Some(ENOTTY) => " (not a V4L2 capture device)",
