@@ -32,6 +32,7 @@ fail() {
 }
 
 # --- the unit ---------------------------------------------------------------------------------
+command -v systemd-analyze >/dev/null 2>&1 || fail "no systemd-analyze (Debian package systemd)"
 bin=${1:-${CARGO_TARGET_DIR:-target}/debug/inflink}
 if [[ ! -x $bin ]]; then
   cargo build --bin inflink
