@@ -11,6 +11,8 @@ pub mod replay;
 pub mod sim;
 pub mod spec;
 pub mod usb;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;
 
 use crate::recording::{RecordingError, RecordingHeader, Truth};
 use std::time::{Duration, Instant};
@@ -20,6 +22,8 @@ pub use replay::{ReplayOptions, ReplaySource};
 pub use sim::SimSource;
 pub use spec::SourceSpec;
 pub use usb::{UsbCamera, UsbError, UsbMode, UsbSource, list_devices};
+#[cfg(feature = "v4l2")]
+pub use v4l2::{V4l2Options, V4l2Source};
 
 /// One frame buffer, allocated once and reused for frame after frame.
 #[derive(Debug)]
