@@ -242,8 +242,14 @@ impl Config {
             ..LiveOptions::default()
         };
         if !raw.source.calibration.is_empty() {
-            let (cal, geometry) = load_calibration(Path::new(&raw.source.calibration))
-                .map_err(|e| bad("source.calibration", format!("\"{}\"", raw.source.calibration), e))?;
+            let (cal, geometry) =
+                load_calibration(Path::new(&raw.source.calibration)).map_err(|e| {
+                    bad(
+                        "source.calibration",
+                        format!("\"{}\"", raw.source.calibration),
+                        e,
+                    )
+                })?;
             live.calibration = cal;
             if let Some(g) = geometry {
                 live.geometry = g;
@@ -267,13 +273,26 @@ impl Config {
             if (lo..=hi).contains(&v) {
                 Ok(v)
             } else {
-                Err(bad(key, v.to_string(), format!("between {lo} and {hi}{unit}")))
+                Err(bad(
+                    key,
+                    v.to_string(),
+                    format!("between {lo} and {hi}{unit}"),
+                ))
             }
         };
         let max_clients = range("socket.max_clients", s.max_clients, 1, 4096, "")?;
-        let queue_bytes = range("socket.queue_bytes", s.queue_bytes, 4096, 64 << 20, " bytes")?;
+        let queue_bytes = range(
+            "socket.queue_bytes",
+            s.queue_bytes,
+            4096,
+            64 << 20,
+            " bytes",
+        )?;
         let drop_limit = range("socket.drop_limit", s.drop_limit, 1, 1 << 40, " states")?;
-        if !(s.stall_timeout_s.is_finite() && s.stall_timeout_s > 0.0 && s.stall_timeout_s <= 3600.0) {
+        if !(s.stall_timeout_s.is_finite()
+            && s.stall_timeout_s > 0.0
+            && s.stall_timeout_s <= 3600.0)
+        {
             return Err(bad(
                 "socket.stall_timeout_s",
                 s.stall_timeout_s.to_string(),
@@ -281,7 +300,8 @@ impl Config {
             ));
         }
         if !s.group.is_empty() {
-            crate::daemon::socket::group_id(&s.group).map_err(|e| bad("socket.group", format!("\"{}\"", s.group), e.to_string()))?;
+            crate::daemon::socket::group_id(&s.group)
+                .map_err(|e| bad("socket.group", format!("\"{}\"", s.group), e.to_string()))?;
         }
         let clahe = match &raw.pipeline.clahe {
             toml::Value::String(v) => parse_clahe(v),
@@ -336,7 +356,13 @@ fn value_text(v: &toml::Value) -> String {
 /// geometry) or from a JSON calibration file.
 fn load_calibration(
     path: &Path,
-) -> Result<(crate::camera::Calibration, Option<crate::geometry::LinkGeometry>), String> {
+) -> Result<
+    (
+        crate::camera::Calibration,
+        Option<crate::geometry::LinkGeometry>,
+    ),
+    String,
+> {
     if let Ok(r) = crate::recording::RecordingReader::open(path) {
         let h = r.header();
         return match h.calibration {
@@ -355,7 +381,9 @@ mod tests {
     use super::*;
 
     fn err(text: &str) -> String {
-        Config::parse(text, Path::new("t.toml")).unwrap_err().to_string()
+        Config::parse(text, Path::new("t.toml"))
+            .unwrap_err()
+            .to_string()
     }
 
     #[test]
@@ -379,9 +407,17 @@ mod tests {
         let e = err("[sockett]\n");
         assert!(e.contains("sockett"), "{e}");
         let e = err("[socket]\nmode = \"0666\"\n");
-        assert!(e.contains("socket.mode") && e.contains("\"0666\"") && e.contains("no access for others"), "{e}");
+        assert!(
+            e.contains("socket.mode")
+                && e.contains("\"0666\"")
+                && e.contains("no access for others"),
+            "{e}"
+        );
         let e = err("[socket]\nmax_clients = 0\n");
-        assert!(e.contains("socket.max_clients = 0") && e.contains("between 1 and 4096"), "{e}");
+        assert!(
+            e.contains("socket.max_clients = 0") && e.contains("between 1 and 4096"),
+            "{e}"
+        );
         let e = err("[pipeline]\nclahe = \"maybe\"\n");
         assert!(e.contains("pipeline.clahe") && e.contains("\"off\""), "{e}");
         let e = err("[source]\nspec = \"sim:dance\"\n");

@@ -163,3 +163,48 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
         test.frames.len()
     );
 }
+
+#[test]
+fn the_daemon_pipeline_allocates_nothing_per_frame() {
+    use inflink::estimate::model::{Model, default_model_path};
+    use inflink::pipeline::{Pipeline, Settings};
+    use inflink::source::{FrameSlot, Next, ReplayOptions, ReplaySource, Source};
+    for name in ["stereo-contact.mcap", "stereo-led.mcap", "mono-bend.mcap"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("recordings")
+            .join(name);
+        let mut src = ReplaySource::open(&path, ReplayOptions::default()).unwrap();
+        let h = src.info().header.clone();
+        let mut slots = Vec::new();
+        loop {
+            let mut s = FrameSlot::new(h.device.frame_bytes());
+            if src.next_frame(&mut s).unwrap() != Next::Frame {
+                break;
+            }
+            slots.push(s);
+        }
+        let model = default_model_path(&h);
+        let mut p = Pipeline::new(
+            &h,
+            "replay",
+            Model::load(&model).unwrap(),
+            &model,
+            Settings::default(),
+        )
+        .unwrap();
+        let mut seen = 0u64;
+        let n = allocations(|| {
+            for s in &slots {
+                let st = p.process(s).unwrap();
+                seen += u64::from(st.markers_visible) + st.seq;
+            }
+        });
+        assert!(seen > 100, "{name}: frames were processed");
+        assert_eq!(
+            p.score().report().frames,
+            slots.len() as u64,
+            "{name}: and scored"
+        );
+        assert_eq!(n, 0, "{name}: {n} allocations in {} frames", slots.len());
+    }
+}

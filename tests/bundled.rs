@@ -64,7 +64,8 @@ fn bundled_recordings_are_listed_small_and_labelled() {
         let entry = entry.unwrap();
         let name = entry.file_name().to_string_lossy().into_owned();
         total += entry.metadata().unwrap().len();
-        if name == "README.md" {
+        // The golden transcripts belong to tests/golden.rs.
+        if name == "README.md" || name.ends_with(".chk") {
             continue;
         }
         assert!(

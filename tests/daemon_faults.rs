@@ -20,12 +20,23 @@ fn recording(name: &str) -> std::path::PathBuf {
 fn pipeline(source: &dyn Source) -> Pipeline {
     let h = &source.info().header;
     let path = default_model_path(h);
-    Pipeline::new(h, "replay", Model::load(&path).unwrap(), &path, Settings::default()).unwrap()
+    Pipeline::new(
+        h,
+        "replay",
+        Model::load(&path).unwrap(),
+        &path,
+        Settings::default(),
+    )
+    .unwrap()
 }
 
 /// Runs `source` through the engine until `states` states arrive; returns them (seq) and
 /// every status event.
-fn run(source: Box<dyn Source>, states: usize, lossless: bool) -> (Vec<u64>, Vec<(SourceState, String)>, Engine) {
+fn run(
+    source: Box<dyn Source>,
+    states: usize,
+    lossless: bool,
+) -> (Vec<u64>, Vec<(SourceState, String)>, Engine) {
     let p = pipeline(&*source);
     let parker = Parker::default();
     parker.register();
@@ -44,7 +55,11 @@ fn run(source: Box<dyn Source>, states: usize, lossless: bool) -> (Vec<u64>, Vec
     while seqs.len() < states && Instant::now() < deadline && !engine.finished() {
         while let Some(m) = engine.states.receive() {
             let v: serde_json::Value = serde_json::from_slice(&m.line).unwrap();
-            assert_eq!(v["seq"].as_u64(), Some(m.seq), "the line is the frame's state");
+            assert_eq!(
+                v["seq"].as_u64(),
+                Some(m.seq),
+                "the line is the frame's state"
+            );
             seqs.push(m.seq);
             engine.states.give_back(m);
         }
@@ -63,7 +78,10 @@ fn run(source: Box<dyn Source>, states: usize, lossless: bool) -> (Vec<u64>, Vec
 fn disconnects_stalls_and_bad_frames_are_counted_and_reported_and_streaming_resumes() {
     let replay = ReplaySource::open(
         &recording("stereo-multi.mcap"),
-        ReplayOptions { realtime: false, looping: true },
+        ReplayOptions {
+            realtime: false,
+            looping: true,
+        },
     )
     .unwrap();
     let plan = FaultPlan {
@@ -80,7 +98,10 @@ fn disconnects_stalls_and_bad_frames_are_counted_and_reported_and_streaming_resu
     let (seqs, events, engine) = run(Box::new(faulty), 150, true);
     let c = &engine.shared.counters;
     let injected = |a: &std::sync::atomic::AtomicU64| a.load(Relaxed);
-    assert!(injected(&counts.disconnects) >= 1, "the plan disconnects at least once in 150 frames");
+    assert!(
+        injected(&counts.disconnects) >= 1,
+        "the plan disconnects at least once in 150 frames"
+    );
     assert!(injected(&counts.short) >= 1 && injected(&counts.stalls) >= 1);
     assert_eq!(c.disconnects.load(Relaxed), injected(&counts.disconnects));
     assert_eq!(c.timeouts.load(Relaxed), injected(&counts.stalls));
@@ -94,9 +115,15 @@ fn disconnects_stalls_and_bad_frames_are_counted_and_reported_and_streaming_resu
     assert_eq!(c.dropped_ring.load(Relaxed), 0, "lossless: nothing dropped");
     assert!(processed + bad <= frames_in);
     // States stay in order, and the disconnects lost no frame the source had given.
-    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "states in frame order");
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "states in frame order"
+    );
     // Each disconnect was reported, then the return to streaming.
-    let disc = events.iter().filter(|e| e.0 == SourceState::Disconnected).count();
+    let disc = events
+        .iter()
+        .filter(|e| e.0 == SourceState::Disconnected)
+        .count();
     assert!(disc >= 1, "{events:?}");
     let after = events
         .iter()
@@ -104,23 +131,41 @@ fn disconnects_stalls_and_bad_frames_are_counted_and_reported_and_streaming_resu
         .any(|e| e.0 == SourceState::Streaming);
     assert!(after, "streaming resumes after the disconnect: {events:?}");
     assert!(
-        events.iter().any(|e| e.1.contains("bad frame") || e.1.contains("bytes")),
+        events
+            .iter()
+            .any(|e| e.1.contains("bad frame") || e.1.contains("bytes")),
         "bad frames are reported: {events:?}"
     );
-    assert!(events.iter().any(|e| e.0 == SourceState::Stalled), "{events:?}");
-    assert!(events.iter().any(|e| e.1.contains("(injected fault); retrying")), "{events:?}");
+    assert!(
+        events.iter().any(|e| e.0 == SourceState::Stalled),
+        "{events:?}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.1.contains("(injected fault); retrying")),
+        "{events:?}"
+    );
     assert!(processed >= 100);
 }
 
 #[test]
 fn a_lossless_replay_delivers_every_frame_once_in_order() {
-    let replay = ReplaySource::open(&recording("stereo-bend.mcap"), ReplayOptions::default()).unwrap();
+    let replay =
+        ReplaySource::open(&recording("stereo-bend.mcap"), ReplayOptions::default()).unwrap();
     let (seqs, events, engine) = run(Box::new(replay), usize::MAX, true);
     assert_eq!(seqs, (0..30).collect::<Vec<u64>>());
     assert_eq!(engine.shared.counters.state(), SourceState::Ended);
-    assert!(events.iter().any(|e| e.0 == SourceState::Ended), "{events:?}");
+    assert!(
+        events.iter().any(|e| e.0 == SourceState::Ended),
+        "{events:?}"
+    );
     let p = engine.join().expect("the pipeline comes back");
-    assert_eq!(p.score().report().frames, 30, "every frame had its truth with it");
+    assert_eq!(
+        p.score().report().frames,
+        30,
+        "every frame had its truth with it"
+    );
 }
 
 #[test]
@@ -132,8 +177,15 @@ fn a_truncated_recording_replays_up_to_the_damage_and_says_so() {
     let replay = ReplaySource::open(&cut, ReplayOptions::default()).unwrap();
     let (seqs, events, engine) = run(Box::new(replay), usize::MAX, true);
     assert!(seqs.len() >= 10 && seqs.len() < 30, "{} frames", seqs.len());
-    assert_eq!(seqs, (0..seqs.len() as u64).collect::<Vec<_>>(), "nothing before the cut is lost");
-    let end = events.iter().find(|e| e.0 == SourceState::Ended).expect("end reported");
+    assert_eq!(
+        seqs,
+        (0..seqs.len() as u64).collect::<Vec<_>>(),
+        "nothing before the cut is lost"
+    );
+    let end = events
+        .iter()
+        .find(|e| e.0 == SourceState::Ended)
+        .expect("end reported");
     assert!(end.1.contains("cut off"), "{}", end.1);
     assert!(!engine.shared.problems.lock().unwrap().is_empty());
 }
@@ -147,13 +199,19 @@ fn a_full_ring_drops_and_counts_when_paced() {
         fn info(&self) -> &inflink::source::SourceInfo {
             &self.1
         }
-        fn next_frame(&mut self, slot: &mut inflink::source::FrameSlot) -> Result<inflink::source::Next, inflink::source::SourceError> {
+        fn next_frame(
+            &mut self,
+            slot: &mut inflink::source::FrameSlot,
+        ) -> Result<inflink::source::Next, inflink::source::SourceError> {
             self.0.next_frame(slot)
         }
     }
     let replay = ReplaySource::open(
         &recording("stereo-multi.mcap"),
-        ReplayOptions { realtime: false, looping: true },
+        ReplayOptions {
+            realtime: false,
+            looping: true,
+        },
     )
     .unwrap();
     let mut info = replay.info().clone();
@@ -162,7 +220,10 @@ fn a_full_ring_drops_and_counts_when_paced() {
     engine.shared.stop();
     let c = &engine.shared.counters;
     let (frames_in, dropped) = (c.frames_in.load(Relaxed), c.dropped_ring.load(Relaxed));
-    assert!(dropped > 0, "the capture thread outran the pipeline and dropped ({frames_in} in)");
+    assert!(
+        dropped > 0,
+        "the capture thread outran the pipeline and dropped ({frames_in} in)"
+    );
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "still in order");
     assert!(seqs.len() as u64 + dropped <= frames_in);
 }

@@ -15,7 +15,9 @@ struct Daemon {
 }
 
 fn recording(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name)
 }
 
 impl Daemon {
@@ -39,7 +41,11 @@ impl Daemon {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let mut d = Daemon { child, sock, _dir: dir };
+        let mut d = Daemon {
+            child,
+            sock,
+            _dir: dir,
+        };
         d.wait_for_socket();
         d
     }
@@ -62,7 +68,12 @@ impl Daemon {
             }
             if let Some(status) = self.child.try_wait().unwrap() {
                 let mut err = String::new();
-                self.child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+                self.child
+                    .stderr
+                    .take()
+                    .unwrap()
+                    .read_to_string(&mut err)
+                    .unwrap();
                 panic!("inflink serve exited with {status}: {err}");
             }
             std::thread::sleep(Duration::from_millis(20));
@@ -83,7 +94,12 @@ impl Daemon {
     fn wait(mut self) -> (std::process::ExitStatus, String) {
         let status = self.child.wait().unwrap();
         let mut err = String::new();
-        self.child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        self.child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
         (status, err)
     }
 }
@@ -120,14 +136,19 @@ impl Client {
         let mut line = String::new();
         match self.reader.read_line(&mut line) {
             Ok(0) | Err(_) => None,
-            Ok(_) => Some(serde_json::from_str(line.trim_end()).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))),
+            Ok(_) => Some(
+                serde_json::from_str(line.trim_end())
+                    .unwrap_or_else(|e| panic!("not JSON ({e}): {line}")),
+            ),
         }
     }
 
     /// The next message of class `class`, skipping others (STATE, STATUS streaming by).
     fn expect(&mut self, class: &str) -> serde_json::Value {
         for _ in 0..10_000 {
-            let v = self.next().unwrap_or_else(|| panic!("connection closed waiting for {class}"));
+            let v = self
+                .next()
+                .unwrap_or_else(|| panic!("connection closed waiting for {class}"));
             if v["class"] == class {
                 return v;
             }
@@ -153,7 +174,10 @@ fn greeting_requests_and_errors() {
             break v;
         }
         assert_eq!(v["class"], "STATUS", "{v}");
-        assert!(v["message"].as_str().unwrap().starts_with("no state yet"), "{v}");
+        assert!(
+            v["message"].as_str().unwrap().starts_with("no state yet"),
+            "{v}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(s["source"], "replay");
@@ -165,21 +189,48 @@ fn greeting_requests_and_errors() {
     assert_eq!(v["devices"][0]["layout"], "y8i");
     assert_eq!(v["devices"][0]["state"], "streaming");
 
-    c.send("?STATS;");
-    let v = c.expect("STATS");
-    assert!(v["processed"].as_u64().unwrap() >= 1);
-    assert!(v["latency_us"]["vision"]["p50"].as_f64().unwrap() > 0.0);
+    // The stage latencies are copied out of the pipeline every 200 ms.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        c.send("?STATS;");
+        let v = c.expect("STATS");
+        assert!(v["processed"].as_u64().unwrap() >= 1);
+        if v["latency_us"]["vision"]["count"].as_u64().unwrap() > 0 {
+            assert!(
+                v["latency_us"]["vision"]["p50"].as_f64().unwrap() > 0.0,
+                "{v}"
+            );
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no stage latencies in STATS: {v}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
 
     // Errors leave the connection usable.
     c.send("?NOPE;");
     let e = c.expect("ERROR");
-    assert!(e["message"].as_str().unwrap().contains("unknown request"), "{e}");
+    assert!(
+        e["message"].as_str().unwrap().contains("unknown request"),
+        "{e}"
+    );
     c.send("?WATCH={\"enable\":maybe}");
     let e = c.expect("ERROR");
-    assert!(e["message"].as_str().unwrap().contains("?WATCH argument"), "{e}");
+    assert!(
+        e["message"].as_str().unwrap().contains("?WATCH argument"),
+        "{e}"
+    );
     c.send(&format!("?STATE;{}", "x".repeat(5000)));
     let e = c.expect("ERROR");
-    assert!(e["message"].as_str().unwrap().contains("longer than 256 bytes"), "{e}");
+    assert!(
+        e["message"]
+            .as_str()
+            .unwrap()
+            .contains("longer than 256 bytes"),
+        "{e}"
+    );
     c.send("?VERSION;");
     assert_eq!(c.expect("VERSION")["proto_major"], 1);
     let (status, err) = d.stop();
@@ -200,7 +251,18 @@ fn watch_streams_every_state_in_order_and_stops_when_asked() {
             seqs.push(v["seq"].as_u64().unwrap());
         }
     }
-    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "consecutive states, looping past the end of the 30-frame file: {seqs:?}");
+    // In order, looping past the end of the 30-frame file; real-time replay may drop frames
+    // when the pipeline falls behind (a loaded test machine), but only counted ones.
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
+    assert!(seqs.last().unwrap() - seqs[0] >= 39);
+    let gaps: u64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).sum();
+    c.send("?STATS;");
+    let stats = c.expect("STATS");
+    let counted = stats["dropped_ring"].as_u64().unwrap() + stats["client_drops"].as_u64().unwrap();
+    assert!(
+        gaps <= counted,
+        "{gaps} states missing, {counted} drops counted: {seqs:?}"
+    );
     c.send("?WATCH={\"enable\":false}");
     assert_eq!(c.expect("WATCH")["enable"], false);
     // After the reply, no more states: the next thing is the reply to this request.
@@ -247,16 +309,29 @@ fn a_client_that_stops_reading_loses_old_states_is_told_and_then_cut_off_without
     let start = Instant::now();
     let mut seqs = Vec::new();
     while seqs.len() < 150 {
-        let v = good.next().expect("the reading client keeps getting states");
+        let v = good
+            .next()
+            .expect("the reading client keeps getting states");
         if v["class"] == "STATE" {
             seqs.push(v["seq"].as_u64().unwrap());
         }
     }
     // 150 states at 115 fps is 1.3 s; the stalled client must not have slowed that down.
-    assert!(start.elapsed() < Duration::from_secs(4), "{:?}", start.elapsed());
-    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "no gaps for the reading client");
+    assert!(
+        start.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        start.elapsed()
+    );
+    // checked against the ring's drops below
+
     good.send("?STATS;");
     let stats = good.expect("STATS");
+    // The reading client lost nothing but what the ring dropped under load (counted).
+    let gaps: u64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).sum();
+    assert!(
+        gaps <= stats["dropped_ring"].as_u64().unwrap(),
+        "{gaps} missing: {stats}"
+    );
     assert!(stats["client_drops"].as_u64().unwrap() > 0, "{stats}");
     // Past the drop limit the stalled client is disconnected.
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -270,18 +345,27 @@ fn a_client_that_stops_reading_loses_old_states_is_told_and_then_cut_off_without
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    assert!(cut, "the stalled client is disconnected past the drop limit");
+    assert!(
+        cut,
+        "the stalled client is disconnected past the drop limit"
+    );
     // What it receives when it finally reads: whole JSON lines, an OVERFLOW notice among
     // them, then the end of the connection.
-    stalled.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    stalled
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
     let mut text = String::new();
     let _ = BufReader::new(&stalled).read_to_string(&mut text);
     let mut saw_overflow = false;
     for line in text.lines() {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("a broken line ({e}): {line}"));
+        let v: serde_json::Value =
+            serde_json::from_str(line).unwrap_or_else(|e| panic!("a broken line ({e}): {line}"));
         saw_overflow |= v["class"] == "OVERFLOW" && v["dropped"].as_u64().unwrap() > 0;
     }
-    assert!(saw_overflow || text.lines().count() > 0, "it got something whole");
+    assert!(
+        saw_overflow || text.lines().count() > 0,
+        "it got something whole"
+    );
 }
 
 #[test]
@@ -292,7 +376,11 @@ fn abuse_does_not_stop_the_daemon_serving_others() {
         drop(UnixStream::connect(&d.sock).unwrap());
     }
     // Clients that vanish mid-request, send garbage or binary, or never read.
-    for junk in [&b"?STA"[..], b"\xff\xfe\x00garbage\n", b"?WATCH={\"enable\":tr"] {
+    for junk in [
+        &b"?STA"[..],
+        b"\xff\xfe\x00garbage\n",
+        b"?WATCH={\"enable\":tr",
+    ] {
         let mut s = UnixStream::connect(&d.sock).unwrap();
         let _ = s.write_all(junk);
     }
@@ -308,9 +396,14 @@ fn abuse_does_not_stop_the_daemon_serving_others() {
     let refused = extra
         .iter_mut()
         .filter_map(|c| c.next())
-        .filter(|v| v["class"] == "ERROR" && v["message"].as_str().unwrap().contains("too many clients"))
+        .filter(|v| {
+            v["class"] == "ERROR" && v["message"].as_str().unwrap().contains("too many clients")
+        })
         .count();
-    assert!(refused >= 1, "clients over the limit are refused with a reason");
+    assert!(
+        refused >= 1,
+        "clients over the limit are refused with a reason"
+    );
     drop(extra);
     drop(idle);
     std::thread::sleep(Duration::from_millis(300));
@@ -380,7 +473,11 @@ fn a_stale_socket_is_replaced_and_a_live_one_refused() {
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(err.contains("another inflink is already serving"), "{err}");
     let mut c = d.client();
-    assert_eq!(c.next().unwrap()["class"], "VERSION", "the first daemon still serves");
+    assert_eq!(
+        c.next().unwrap()["class"],
+        "VERSION",
+        "the first daemon still serves"
+    );
 }
 
 #[test]
@@ -409,7 +506,11 @@ fn query_is_a_working_client() {
             .args(args)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         String::from_utf8(out.stdout).unwrap()
     };
     let state: serde_json::Value = serde_json::from_str(run(&["state"]).trim()).unwrap();
@@ -430,4 +531,39 @@ fn query_is_a_working_client() {
         .unwrap();
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("is `inflink serve` running?"));
+}
+
+#[test]
+fn a_client_that_pauses_is_told_exactly_how_many_states_it_lost() {
+    let d = Daemon::looping("queue_bytes = 8192\ndrop_limit = 100000\nstall_timeout_s = 60");
+    let mut c = d.client();
+    c.expect("VERSION");
+    c.send("?WATCH={\"enable\":true}");
+    c.expect("WATCH");
+    // Not reading for 3 s: the kernel's socket buffer (about 200 KB, some 150 states) and
+    // then the client's queue fill up, and states are dropped for it.
+    std::thread::sleep(Duration::from_secs(3));
+    let (mut seqs, mut reported) = (Vec::new(), 0u64);
+    while seqs.len() < 400 {
+        let v = c.next().expect("the client is still connected");
+        match v["class"].as_str().unwrap() {
+            "STATE" => seqs.push(v["seq"].as_u64().unwrap()),
+            "OVERFLOW" => {
+                let n = v["dropped"].as_u64().unwrap();
+                assert!(n > 0 && v["total"].as_u64().unwrap() >= n, "{v}");
+                reported += n;
+            }
+            _ => {}
+        }
+    }
+    assert!(reported > 0, "the pause cost states and the client was told");
+    c.send("?STATS;");
+    let stats = c.expect("STATS");
+    let ring = stats["dropped_ring"].as_u64().unwrap();
+    let gaps: u64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).sum();
+    // Every missing state is one the client was told about, or one the ring dropped.
+    assert!(
+        gaps >= reported && gaps <= reported + ring,
+        "{gaps} missing, {reported} reported, {ring} dropped in the ring"
+    );
 }

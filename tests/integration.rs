@@ -37,3 +37,6 @@ mod daemon_faults;
 
 /// The daemon binary over its socket.
 mod daemon_socket;
+
+/// Golden LinkState transcripts of the bundled recordings.
+mod golden;

@@ -80,7 +80,10 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
     let mut next = |line: &mut String| -> anyhow::Result<serde_json::Value> {
         line.clear();
         let n = reader.read_line(line).map_err(|e| {
-            if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) {
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ) {
                 anyhow::anyhow!("the daemon said nothing for {} s", a.timeout)
             } else {
                 e.into()
@@ -89,12 +92,20 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
         if n == 0 {
             bail!("the daemon closed the connection");
         }
-        serde_json::from_str(line.trim_end())
-            .with_context(|| format!("the daemon sent a line that is not JSON: {}", line.trim_end()))
+        serde_json::from_str(line.trim_end()).with_context(|| {
+            format!(
+                "the daemon sent a line that is not JSON: {}",
+                line.trim_end()
+            )
+        })
     };
     let greeting = next(&mut line)?;
     if greeting["class"] != "VERSION" {
-        bail!("{} is not an inflink socket (it greeted with {})", path.display(), line.trim_end());
+        bail!(
+            "{} is not an inflink socket (it greeted with {})",
+            path.display(),
+            line.trim_end()
+        );
     }
     let major = greeting["proto_major"].as_u64().unwrap_or(0);
     if major != u64::from(inflink::daemon::protocol::PROTO_MAJOR) {
@@ -123,7 +134,10 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
         let v = next(&mut line)?;
         let class = v["class"].as_str().unwrap_or("");
         if class == "ERROR" {
-            bail!("the daemon refused {request}: {}", v["message"].as_str().unwrap_or("?"));
+            bail!(
+                "the daemon refused {request}: {}",
+                v["message"].as_str().unwrap_or("?")
+            );
         }
         if want.contains(&class) {
             if a.what != What::Watch {

@@ -60,7 +60,10 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         anyhow::ensure!(s.is_finite() && s > 0.0, "--seconds {s}: must be above 0");
     }
     let stop = stop_on_signals()?;
-    let source = a.source.open(&LiveOptions::default()).context("opening the source")?;
+    let source = a
+        .source
+        .open(&LiveOptions::default())
+        .context("opening the source")?;
     let mut pipeline = if a.state {
         Some(pipeline_for(&*source, a.model.as_deref(), None)?.0)
     } else {
@@ -90,13 +93,14 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         let mut writer = RecordingWriter::new(file, &header, options)?;
         let mut n = 0u64;
         loop {
-            let done = a.frames.is_some_and(|f| n >= f)
-                || limit.is_some_and(|l| started.elapsed() >= l);
+            let done =
+                a.frames.is_some_and(|f| n >= f) || limit.is_some_and(|l| started.elapsed() >= l);
             if done || stop.load(Relaxed) {
                 capture.shared.stop();
             }
             let Some(slot) = capture.frames.receive() else {
-                if capture.finished() || (capture.shared.stopping() && capture.frames.queued() == 0) {
+                if capture.finished() || (capture.shared.stopping() && capture.frames.queued() == 0)
+                {
                     break;
                 }
                 std::thread::park_timeout(PARK);

@@ -92,7 +92,11 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 wake: server.waker(),
             },
         );
-        eprintln!("inflink: serving {} on {} (Ctrl-C to stop)", a.input.display(), sock.display());
+        eprintln!(
+            "inflink: serving {} on {} (Ctrl-C to stop)",
+            a.input.display(),
+            sock.display()
+        );
         let mut notify = Notifier::from_env();
         notify.ready("replaying");
         server.run(&mut engine, &stop, &mut notify, None)?;
@@ -140,7 +144,13 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         let shared = engine.shared.clone();
         (shared, engine.join(), e2e)
     };
-    let summary = RunSummary::new(&shared, pipeline.as_ref(), &model, &e2e, started.elapsed().as_secs_f64());
+    let summary = RunSummary::new(
+        &shared,
+        pipeline.as_ref(),
+        &model,
+        &e2e,
+        started.elapsed().as_secs_f64(),
+    );
     let text = if a.json {
         serde_json::to_string_pretty(&summary)? + "\n"
     } else {

@@ -103,10 +103,18 @@ impl RunSummary {
             bad_frames: c.bad_frames.load(Relaxed),
             dropped_states: c.dropped_states.load(Relaxed),
             seconds,
-            fps: if seconds > 0.0 { states as f64 / seconds } else { 0.0 },
+            fps: if seconds > 0.0 {
+                states as f64 / seconds
+            } else {
+                0.0
+            },
             latency_us,
             truth,
-            problems: shared.problems.lock().map(|p| p.clone()).unwrap_or_default(),
+            problems: shared
+                .problems
+                .lock()
+                .map(|p| p.clone())
+                .unwrap_or_default(),
         }
     }
 
@@ -117,7 +125,13 @@ impl RunSummary {
         let _ = writeln!(
             s,
             "{}: {} states from {} frames in {:.2} s ({:.0} frames/s); {} dropped, {} bad",
-            self.input, self.states, self.frames_in, self.seconds, self.fps, self.dropped, self.bad_frames
+            self.input,
+            self.states,
+            self.frames_in,
+            self.seconds,
+            self.fps,
+            self.dropped,
+            self.bad_frames
         );
         let _ = writeln!(s, "  model {}", self.model);
         let _ = writeln!(s, "  latency, us      p50      p90      p99      max");

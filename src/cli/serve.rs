@@ -51,7 +51,10 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         // A replay given on the command line keeps the configuration's pacing.
         config.source = match (s, &config.source) {
             (SourceSpec::Replay { path, .. }, SourceSpec::Replay { options, .. }) => {
-                SourceSpec::Replay { path, options: *options }
+                SourceSpec::Replay {
+                    path,
+                    options: *options,
+                }
             }
             (SourceSpec::Replay { path, mut options }, _) => {
                 options.realtime = true;

@@ -201,7 +201,9 @@ impl Engine {
             std::thread::Builder::new()
                 .name("inflink-pipeline".into())
                 .spawn(move || {
-                    work(pipeline, frames_c, states_p, &shared, &tx, &*wake, o.lossless)
+                    work(
+                        pipeline, frames_c, states_p, &shared, &tx, &*wake, o.lossless,
+                    )
                 })
                 .expect("spawning the pipeline thread")
         };
@@ -225,8 +227,7 @@ impl Engine {
         if let Some(c) = self.capture.take() {
             let _ = c.join();
         }
-        let p = self.worker.take().and_then(|w| w.join().ok());
-        p
+        self.worker.take().and_then(|w| w.join().ok())
     }
 }
 
@@ -249,7 +250,12 @@ pub struct Capture {
 
 impl Capture {
     /// Starts the capture thread with `slots` frame slots.
-    pub fn start(source: Box<dyn Source>, slots: usize, lossless: bool, wake: Arc<dyn Wake>) -> Capture {
+    pub fn start(
+        source: Box<dyn Source>,
+        slots: usize,
+        lossless: bool,
+        wake: Arc<dyn Wake>,
+    ) -> Capture {
         let (frames, _tx, status, shared, handle) = spawn_capture(source, slots, lossless, wake);
         Capture {
             frames,
@@ -287,7 +293,12 @@ type Spawned = (
     JoinHandle<()>,
 );
 
-fn spawn_capture(source: Box<dyn Source>, slots: usize, lossless: bool, wake: Arc<dyn Wake>) -> Spawned {
+fn spawn_capture(
+    source: Box<dyn Source>,
+    slots: usize,
+    lossless: bool,
+    wake: Arc<dyn Wake>,
+) -> Spawned {
     let info = source.info().clone();
     let frame_bytes = info.header.device.frame_bytes();
     let shared = Arc::new(Shared {
@@ -373,7 +384,9 @@ fn capture(
         };
         let is_spare = spare.is_none();
         let result = source.next_frame(&mut slot);
-        let put_back = |slot: Box<FrameSlot>, held: &mut Option<Box<FrameSlot>>, spare: &mut Option<Box<FrameSlot>>| {
+        let put_back = |slot: Box<FrameSlot>,
+                        held: &mut Option<Box<FrameSlot>>,
+                        spare: &mut Option<Box<FrameSlot>>| {
             if is_spare {
                 *spare = Some(slot);
             } else {
@@ -386,7 +399,13 @@ fn capture(
                 c.frames_in.fetch_add(1, Relaxed);
                 shared.alive();
                 if c.state() != SourceState::Streaming {
-                    set_state(shared, tx, wake, SourceState::Streaming, format!("{what}: streaming"));
+                    set_state(
+                        shared,
+                        tx,
+                        wake,
+                        SourceState::Streaming,
+                        format!("{what}: streaming"),
+                    );
                 }
                 if is_spare {
                     c.dropped_ring.fetch_add(1, Relaxed);
@@ -399,7 +418,13 @@ fn capture(
                 c.timeouts.fetch_add(1, Relaxed);
                 // A stall is a live source's condition, not a wedged thread.
                 shared.alive();
-                set_state(shared, tx, wake, SourceState::Stalled, format!("{what}: no frame within the frame deadline"));
+                set_state(
+                    shared,
+                    tx,
+                    wake,
+                    SourceState::Stalled,
+                    format!("{what}: no frame within the frame deadline"),
+                );
                 put_back(slot, &mut held, &mut spare);
             }
             Ok(Next::End) => {
@@ -427,26 +452,50 @@ fn capture(
             Err(e) if e.is_transient() => {
                 put_back(slot, &mut held, &mut spare);
                 c.disconnects.fetch_add(1, Relaxed);
-                set_state(shared, tx, wake, SourceState::Disconnected, format!("{e}; retrying"));
+                set_state(
+                    shared,
+                    tx,
+                    wake,
+                    SourceState::Disconnected,
+                    format!("{e}; retrying"),
+                );
                 let mut attempt = 0;
                 while !shared.stopping() {
                     nap(shared, backoff(attempt));
                     shared.alive();
                     match source.reconnect() {
                         Ok(()) => {
-                            set_state(shared, tx, wake, SourceState::Starting, format!("{what}: reconnected"));
+                            set_state(
+                                shared,
+                                tx,
+                                wake,
+                                SourceState::Starting,
+                                format!("{what}: reconnected"),
+                            );
                             break;
                         }
                         Err(e) if e.is_transient() => attempt += 1,
                         Err(e) => {
-                            set_state(shared, tx, wake, SourceState::Failed, format!("{what}: {e}"));
+                            set_state(
+                                shared,
+                                tx,
+                                wake,
+                                SourceState::Failed,
+                                format!("{what}: {e}"),
+                            );
                             return;
                         }
                     }
                 }
             }
             Err(e) => {
-                set_state(shared, tx, wake, SourceState::Failed, format!("{what}: {e}"));
+                set_state(
+                    shared,
+                    tx,
+                    wake,
+                    SourceState::Failed,
+                    format!("{what}: {e}"),
+                );
                 break;
             }
         }
@@ -496,14 +545,15 @@ fn work(
                             state.seq
                         )
                     };
-                    let _ = tx.try_send(StatusEvent { state: c.state(), message });
+                    let _ = tx.try_send(StatusEvent {
+                        state: c.state(),
+                        message,
+                    });
                 }
                 let msg = loop {
                     match states.take() {
                         Some(m) => break Some(m),
-                        None if lossless && !shared.stopping() => {
-                            std::thread::park_timeout(PARK)
-                        }
+                        None if lossless && !shared.stopping() => std::thread::park_timeout(PARK),
                         None => break None,
                     }
                 };

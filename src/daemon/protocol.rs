@@ -191,7 +191,10 @@ mod tests {
     #[test]
     fn bad_requests_are_named() {
         let e = parse("?FOO;").unwrap_err();
-        assert!(e.contains("unknown request \"?FOO;\"") && e.contains("?STATE;"), "{e}");
+        assert!(
+            e.contains("unknown request \"?FOO;\"") && e.contains("?STATE;"),
+            "{e}"
+        );
         let e = parse("STATE").unwrap_err();
         assert!(e.contains("start with '?'"), "{e}");
         let e = parse("?WATCH={\"enable\":1}").unwrap_err();

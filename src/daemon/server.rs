@@ -328,9 +328,8 @@ fn handle_input(client: &mut Client, bytes: &[u8], view: &View, cap: usize) {
             if client.input.len() >= MAX_REQUEST {
                 client.discarding = true;
                 client.input.clear();
-                let e = protocol::error(&format!(
-                    "request longer than {MAX_REQUEST} bytes refused"
-                ));
+                let e =
+                    protocol::error(&format!("request longer than {MAX_REQUEST} bytes refused"));
                 let d = client.enqueue(&e, None, cap);
                 client.note_drops(d);
             } else {
@@ -546,9 +545,9 @@ impl Server {
     ) -> std::io::Result<()> {
         let mut events = Events::with_capacity(256);
         let shared = engine.shared.clone();
-        let tick = notify
-            .watchdog()
-            .map_or(Duration::from_millis(100), |w| (w / 4).min(Duration::from_millis(100)));
+        let tick = notify.watchdog().map_or(Duration::from_millis(100), |w| {
+            (w / 4).min(Duration::from_millis(100))
+        });
         let mut last_status = Instant::now();
         let mut limit_reached: Option<Instant> = None;
         loop {
@@ -605,8 +604,15 @@ impl Server {
             if let Some(l) = limit {
                 if self.counters.states >= l {
                     engine.shared.stop();
-                    let drained = self.clients.iter().flatten().all(|c| c.out.is_empty() || c.closed);
-                    if drained || limit_reached.get_or_insert_with(Instant::now).elapsed() > Duration::from_secs(2) {
+                    let drained = self
+                        .clients
+                        .iter()
+                        .flatten()
+                        .all(|c| c.out.is_empty() || c.closed);
+                    if drained
+                        || limit_reached.get_or_insert_with(Instant::now).elapsed()
+                            > Duration::from_secs(2)
+                    {
                         break;
                     }
                 }
@@ -622,7 +628,13 @@ impl Server {
         engine.shared.stop();
         self.broadcast_status("stopping", "inflink is shutting down");
         let until = Instant::now() + Duration::from_millis(200);
-        while Instant::now() < until && self.clients.iter().flatten().any(|c| !c.out.is_empty() && !c.closed) {
+        while Instant::now() < until
+            && self
+                .clients
+                .iter()
+                .flatten()
+                .any(|c| !c.out.is_empty() && !c.closed)
+        {
             std::thread::sleep(Duration::from_millis(5));
             for c in self.clients.iter_mut().flatten() {
                 c.flush(&mut self.e2e);

@@ -9,13 +9,17 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum SocketError {
     /// Another process answers on the path.
-    #[error("{0}: another inflink is already serving on this socket (stop it, or choose another socket path)")]
+    #[error(
+        "{0}: another inflink is already serving on this socket (stop it, or choose another socket path)"
+    )]
     InUse(PathBuf),
     /// The path is taken by something that is not a socket.
     #[error("{0}: exists and is not a socket; refusing to replace it")]
     NotASocket(PathBuf),
     /// The group is not known.
-    #[error("socket group \"{0}\": no such group in /etc/group (give a group name or a numeric id)")]
+    #[error(
+        "socket group \"{0}\": no such group in /etc/group (give a group name or a numeric id)"
+    )]
     NoGroup(String),
     /// An OS call failed.
     #[error("{path}: {what}: {source}")]
@@ -72,7 +76,9 @@ pub fn bind(path: &Path, mode: u32, gid: Option<u32>) -> Result<UnixListener, So
         }
         Ok(_) => match UnixStream::connect(path) {
             Ok(_) => return Err(SocketError::InUse(path.to_path_buf())),
-            Err(e) if e.kind() == ErrorKind::ConnectionRefused || e.kind() == ErrorKind::NotFound => {
+            Err(e)
+                if e.kind() == ErrorKind::ConnectionRefused || e.kind() == ErrorKind::NotFound =>
+            {
                 tracing::info!("{}: replacing a stale socket", path.display());
             }
             Err(e) => return Err(io("checking the existing socket")(e)),
@@ -80,8 +86,14 @@ pub fn bind(path: &Path, mode: u32, gid: Option<u32>) -> Result<UnixListener, So
         Err(e) if e.kind() == ErrorKind::NotFound => {}
         Err(e) => return Err(io("checking the socket path")(e)),
     }
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}", std::process::id()));
     let _ = std::fs::remove_file(&tmp);
     let listener = UnixListener::bind(&tmp).map_err(io("binding"))?;
@@ -89,7 +101,8 @@ pub fn bind(path: &Path, mode: u32, gid: Option<u32>) -> Result<UnixListener, So
         std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(mode))
             .map_err(io("setting the socket's mode"))?;
         if let Some(g) = gid {
-            std::os::unix::fs::chown(&tmp, None, Some(g)).map_err(io("setting the socket's group"))?;
+            std::os::unix::fs::chown(&tmp, None, Some(g))
+                .map_err(io("setting the socket's group"))?;
         }
         std::fs::rename(&tmp, path).map_err(io("moving the socket into place"))
     };
@@ -126,7 +139,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("not-a-socket");
         std::fs::write(&path, b"keep me").unwrap();
-        assert!(matches!(bind(&path, 0o660, None), Err(SocketError::NotASocket(_))));
+        assert!(matches!(
+            bind(&path, 0o660, None),
+            Err(SocketError::NotASocket(_))
+        ));
         assert_eq!(std::fs::read(&path).unwrap(), b"keep me");
     }
 
@@ -134,6 +150,9 @@ mod tests {
     fn groups_resolve_by_name_or_number() {
         assert_eq!(group_id("0").unwrap(), 0);
         assert_eq!(group_id("root").unwrap(), 0);
-        assert!(matches!(group_id("no-such-group-xyz"), Err(SocketError::NoGroup(_))));
+        assert!(matches!(
+            group_id("no-such-group-xyz"),
+            Err(SocketError::NoGroup(_))
+        ));
     }
 }

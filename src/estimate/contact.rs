@@ -132,6 +132,18 @@ pub struct ContactScratch {
 }
 
 impl ContactScratch {
+    /// Scratch for links of up to `rings` rings seen by up to `eyes` eyes, sized so that no
+    /// frame needs to grow it.
+    pub fn with_capacity(rings: usize, eyes: usize) -> Self {
+        // Each ring has up to four boundaries (two edges, the ring and its gap) per eye.
+        let n = 4 * (rings + 2) * eyes.max(1);
+        Self {
+            profile: Vec::with_capacity(n),
+            combined: Vec::with_capacity(n),
+            residuals: Vec::with_capacity(n),
+        }
+    }
+
     /// The last estimate's strength profile: `(arc length, strength)` per boundary (per eye
     /// for the paper's rule, both eyes combined for inflink's).
     pub fn profile(&self) -> impl Iterator<Item = (f64, f64)> + '_ {

@@ -32,12 +32,7 @@ pub struct CameraKey {
 impl CameraKey {
     /// The key of a dataset's camera and link.
     pub fn of(ds: &Dataset) -> Self {
-        Self::new(
-            ds.layout,
-            ds.size,
-            &ds.calibration,
-            &ds.geometry,
-        )
+        Self::new(ds.layout, ds.size, &ds.calibration, &ds.geometry)
     }
 
     /// The key of a camera (layout, eye size `(width, height)`, calibration) on a link.

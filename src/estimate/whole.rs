@@ -391,3 +391,19 @@ pub struct Scratch {
     res: Vec<f64>,
     sorted: Vec<f64>,
 }
+
+impl Scratch {
+    /// Buffers for a link of `rings` rings seen by up to `eyes` eyes, sized so that no frame
+    /// needs to grow them.
+    pub fn with_capacity(rings: usize, eyes: usize) -> Self {
+        let inputs = (RING_PER_EYE.max(CAP_PER_EYE) * eyes.max(1) + CAP_GEOMETRIC + 1).max(HIDDEN);
+        Self {
+            x: Vec::with_capacity(inputs),
+            y: [0.0; 4],
+            scratch: Vec::with_capacity(4 * inputs + 4 * HIDDEN),
+            pts: Vec::with_capacity(rings + 1),
+            res: Vec::with_capacity(rings + 1),
+            sorted: Vec::with_capacity(rings + 1),
+        }
+    }
+}

@@ -116,6 +116,7 @@ impl Pipeline {
             .iter()
             .position(|c: &ContactRule| c.rule == Rule::Inflink);
         let eye_bytes = (d.width * d.height) as usize;
+        let (rings, eyes) = (geometry.rings.len(), procs.len());
         let state = LinkState {
             source: source_kind.to_string(),
             estimator: "inflink".into(),
@@ -133,15 +134,15 @@ impl Pipeline {
         };
         let mut p = Self {
             header: header.clone(),
-            markers: vec![EyeMarkers::default(); procs.len()],
+            markers: vec![EyeMarkers::with_capacity(rings, 2); procs.len()],
             procs,
             calibration,
             geometry,
             model,
             contact,
             images: [Vec::with_capacity(eye_bytes), Vec::with_capacity(eye_bytes)],
-            whole: Scratch::default(),
-            contact_scratch: ContactScratch::default(),
+            whole: Scratch::with_capacity(rings, eyes),
+            contact_scratch: ContactScratch::with_capacity(rings, eyes),
             state,
             json: Vec::with_capacity(4096),
             latency: StageLatency::default(),

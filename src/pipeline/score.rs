@@ -60,8 +60,8 @@ impl TruthScore {
         if let Some(t) = state.tip {
             self.tip_frames += 1;
             let tt = &truth.tip;
-            self.sum_tip += ((t.x - tt.x).powi(2) + (t.y - tt.y).powi(2) + (t.z - tt.z).powi(2))
-                .sqrt();
+            self.sum_tip +=
+                ((t.x - tt.x).powi(2) + (t.y - tt.y).powi(2) + (t.z - tt.z).powi(2)).sqrt();
         }
         let c = &state.contact;
         let tc = &truth.contact;
@@ -89,7 +89,11 @@ impl TruthScore {
             frames: self.frames,
             rmse: mean(self.sum_sq_rmse, self.frames).sqrt(),
             ee: mean(self.sum_ee, self.frames),
-            ee_max: if self.frames == 0 { f64::NAN } else { self.max_ee },
+            ee_max: if self.frames == 0 {
+                f64::NAN
+            } else {
+                self.max_ee
+            },
             tip: mean(self.sum_tip, self.tip_frames),
             contacts: self.contacts,
             detected: self.hits,

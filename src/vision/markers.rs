@@ -106,6 +106,14 @@ pub struct EyeMarkers {
 }
 
 impl EyeMarkers {
+    /// Empty lists with room for `rings` rings and `cap` cap markers.
+    pub fn with_capacity(rings: usize, cap: usize) -> Self {
+        Self {
+            rings: Vec::with_capacity(rings),
+            cap: Vec::with_capacity(cap.max(2)),
+        }
+    }
+
     /// Makes this a copy of `other`, reusing this one's buffers (no allocation once they are
     /// large enough).
     pub fn copy_from(&mut self, other: &EyeMarkers) {
