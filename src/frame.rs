@@ -147,19 +147,26 @@ pub fn split_stereo(
     right.resize(px, 0);
     match layout {
         PixelLayout::Y8i => {
-            // Blocks of 32 bytes with fixed-size inner loops, which the compiler turns into
-            // vector shuffles (the plain pairwise loop ran at about 1.3 ns a pixel).
-            const B: usize = 32;
-            let blocks = bytes.len() / B * B;
+            // Sixteen bytes at a time as one integer: the even bytes (left eye) and the odd
+            // bytes (right eye) are masked out and squeezed together with shifts. The plain
+            // pairwise loop does not vectorise and ran at about 1.1 cycles a byte.
+            const M8: u128 = 0x00ff_00ff_00ff_00ff_00ff_00ff_00ff_00ff;
+            const M16: u128 = 0x0000_ffff_0000_ffff_0000_ffff_0000_ffff;
+            const M32: u128 = 0x0000_0000_ffff_ffff_0000_0000_ffff_ffff;
+            fn squeeze(v: u128) -> [u8; 8] {
+                let v = (v | (v >> 8)) & M16;
+                let v = (v | (v >> 16)) & M32;
+                ((v | (v >> 32)) as u64).to_le_bytes()
+            }
+            let blocks = bytes.len() / 16 * 16;
             for ((c, l), r) in bytes[..blocks]
-                .chunks_exact(B)
-                .zip(left.chunks_exact_mut(B / 2))
-                .zip(right.chunks_exact_mut(B / 2))
+                .chunks_exact(16)
+                .zip(left.chunks_exact_mut(8))
+                .zip(right.chunks_exact_mut(8))
             {
-                for i in 0..B / 2 {
-                    l[i] = c[2 * i];
-                    r[i] = c[2 * i + 1];
-                }
+                let x = u128::from_le_bytes(c.try_into().expect("chunks_exact"));
+                l.copy_from_slice(&squeeze(x & M8));
+                r.copy_from_slice(&squeeze((x >> 8) & M8));
             }
             for (k, pair) in bytes[blocks..].chunks_exact(2).enumerate() {
                 left[blocks / 2 + k] = pair[0];

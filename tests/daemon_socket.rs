@@ -556,7 +556,10 @@ fn a_client_that_pauses_is_told_exactly_how_many_states_it_lost() {
             _ => {}
         }
     }
-    assert!(reported > 0, "the pause cost states and the client was told");
+    assert!(
+        reported > 0,
+        "the pause cost states and the client was told"
+    );
     c.send("?STATS;");
     let stats = c.expect("STATS");
     let ring = stats["dropped_ring"].as_u64().unwrap();

@@ -5,13 +5,15 @@ use anyhow::Context;
 use clap::Args;
 use inflink::daemon::{Engine, EngineOptions, Notifier, Server, ServerOptions, socket};
 use inflink::pipeline::{Percentiles, Stage};
+use inflink::source::{FrameSlot, Next, Source, SourceError, SourceInfo};
 use inflink::source::{ReplayOptions, ReplaySource};
 use serde::Serialize;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::atomic::{AtomicBool, AtomicUsize};
 use std::time::Instant;
 
 /// Measure the daemon: per-stage and end-to-end latency, throughput, drops and memory.
@@ -67,6 +69,26 @@ struct BenchReport {
     peak_rss_mb: f64,
 }
 
+/// Holds the first frame back until every client is watching, so each sees every state.
+struct Gated {
+    inner: ReplaySource,
+    ready: Arc<AtomicUsize>,
+    want: usize,
+}
+
+impl Source for Gated {
+    fn info(&self) -> &SourceInfo {
+        self.inner.info()
+    }
+    fn next_frame(&mut self, slot: &mut FrameSlot) -> Result<Next, SourceError> {
+        let deadline = Instant::now() + std::time::Duration::from_secs(10);
+        while self.ready.load(Relaxed) < self.want && Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        self.inner.next_frame(slot)
+    }
+}
+
 /// Peak resident memory of this process, MiB (VmHWM).
 fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -99,6 +121,12 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         },
     )?;
     let (pipeline, _) = pipeline_for(&source, a.model.as_deref(), None)?;
+    let ready = Arc::new(AtomicUsize::new(0));
+    let source = Gated {
+        inner: source,
+        ready: ready.clone(),
+        want: a.clients,
+    };
     let dir = tempfile::tempdir().context("making a directory for the socket")?;
     let path = dir.path().join("bench.sock");
     let listener = socket::bind(&path, 0o600, None)?;
@@ -106,14 +134,16 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     // Clients connect and start watching before the first frame.
     let clients: Vec<_> = (0..a.clients)
         .map(|_| {
-            let path = path.clone();
+            let (path, ready) = (path.clone(), ready.clone());
             std::thread::spawn(move || -> std::io::Result<u64> {
                 let mut s = UnixStream::connect(&path)?;
                 s.write_all(b"?WATCH={\"enable\":true}\n")?;
                 let mut n = 0;
                 for line in BufReader::new(s).lines() {
                     let line = line?;
-                    if line.starts_with("{\"class\":\"STATE\"") {
+                    if line.starts_with("{\"class\":\"WATCH\"") {
+                        ready.fetch_add(1, Relaxed);
+                    } else if line.starts_with("{\"class\":\"STATE\"") {
                         n += 1;
                     }
                 }
@@ -123,16 +153,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         .collect();
     let stop = AtomicBool::new(false);
     let mut notify = Notifier::from_env();
-    // Let the clients' connections and watch requests in before the clock starts.
-    let started_at = Instant::now();
-    while started_at.elapsed().as_millis() < 200 {
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
     let mut engine = Engine::start(
         Box::new(source),
         pipeline,
         EngineOptions {
-            frame_slots: 8,
+            frame_slots: if a.realtime {
+                8
+            } else {
+                super::replay::LOSSLESS_SLOTS
+            },
             state_slots: 16,
             lossless: !a.realtime,
             wake: server.waker(),

@@ -59,10 +59,15 @@ pub struct ReplayArgs {
     /// Print the summary as JSON (on stderr, or stdout with --quiet).
     #[arg(long)]
     json: bool,
-    /// Frame slots between the capture and pipeline threads.
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(2..=256))]
-    slots: u64,
+    /// Frame slots between the capture and pipeline threads (default: 32 lossless, to cover a
+    /// recording chunk's decompression; 8 with --realtime, as live).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(2..=256))]
+    slots: Option<u64>,
 }
+
+/// Frame slots of a lossless replay: the reader decompresses a whole chunk (up to 64 frames)
+/// at a time, and enough queued frames keep the pipeline busy meanwhile.
+pub const LOSSLESS_SLOTS: usize = 32;
 
 /// clap's adapter for [`parse_clahe`].
 pub fn parse_clahe_arg(s: &str) -> Result<ClaheChoice, String> {
@@ -77,6 +82,9 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     };
     let source = ReplaySource::open(&a.input, options)?;
     let (pipeline, model) = pipeline_for(&source, a.model.as_deref(), a.clahe)?;
+    let slots = a
+        .slots
+        .map_or(if a.realtime { 8 } else { LOSSLESS_SLOTS }, |s| s as usize);
     let started = Instant::now();
     let (shared, pipeline, e2e) = if let Some(sock) = &a.serve {
         let listener = socket::bind(sock, 0o660, None)?;
@@ -86,7 +94,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             Box::new(source),
             pipeline,
             EngineOptions {
-                frame_slots: a.slots as usize,
+                frame_slots: slots,
                 state_slots: 16,
                 lossless: !a.realtime,
                 wake: server.waker(),
@@ -110,7 +118,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             Box::new(source),
             pipeline,
             EngineOptions {
-                frame_slots: a.slots as usize,
+                frame_slots: slots,
                 state_slots: 16,
                 lossless: !a.realtime,
                 wake: Arc::new(parker),

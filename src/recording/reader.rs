@@ -505,7 +505,9 @@ fn read_full(src: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
 /// Decompresses a chunk's records, stopping at `limit` bytes or where the data ends or breaks;
 /// returns what was decoded and, if it stopped early, why.
 fn decompress(compression: &str, data: &[u8], limit: usize) -> (Vec<u8>, Option<String>) {
-    let mut out = Vec::new();
+    // The size the chunk header claims (bounded by the caller): reading into a buffer of that
+    // size at once avoids the doubling growth that would hold up to twice the chunk.
+    let mut out = Vec::with_capacity(limit.min(MAX_CHUNK as usize).min(64 << 20));
     let result = match compression {
         "" => {
             out.extend_from_slice(&data[..data.len().min(limit)]);
