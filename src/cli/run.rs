@@ -4,10 +4,9 @@
 use anyhow::Context;
 use inflink::estimate::dataset::ClaheChoice;
 use inflink::estimate::model::{Model, default_model_path};
-use inflink::pipeline::{Latency, Percentiles, Pipeline, Settings, score::ScoreReport};
+use inflink::pipeline::{Latency, LatencyReport, Pipeline, Settings, score::ScoreReport};
 use inflink::source::Source;
 use serde::Serialize;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -67,7 +66,7 @@ pub struct RunSummary {
     /// States per second.
     pub fps: f64,
     /// Latency per stage and end to end, microseconds.
-    pub latency_us: BTreeMap<&'static str, Percentiles>,
+    pub latency_us: LatencyReport,
     /// Errors against the recording's truth, when it has truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<ScoreReport>,
@@ -86,10 +85,8 @@ impl RunSummary {
     ) -> Self {
         use std::sync::atomic::Ordering::Relaxed;
         let c = &shared.counters;
-        let mut latency_us: BTreeMap<&'static str, Percentiles> = pipeline
-            .map(|p| p.latency().report().into_iter().collect())
-            .unwrap_or_default();
-        latency_us.insert("end_to_end", e2e.percentiles());
+        let mut latency_us = pipeline.map(|p| p.latency().report()).unwrap_or_default();
+        latency_us.push("end_to_end", e2e.percentiles());
         let truth = pipeline
             .map(|p| p.score().report())
             .filter(|r| r.frames > 0);
@@ -135,7 +132,7 @@ impl RunSummary {
         );
         let _ = writeln!(s, "  model {}", self.model);
         let _ = writeln!(s, "  latency, us      p50      p90      p99      max");
-        for (name, p) in &self.latency_us {
+        for (name, p) in &self.latency_us.0 {
             if p.count > 0 {
                 let _ = writeln!(
                     s,
@@ -156,7 +153,7 @@ impl RunSummary {
             if t.contacts > 0 || t.false_alarms > 0 {
                 let _ = writeln!(
                     s,
-                    "  contacts: {}/{} detected, {} false alarms; location error {:.1} mm, direction {:.0} deg",
+                    "  contacts: {}/{} detected, {} false alarms; location error {:.1} mm, direction {:.1} deg",
                     t.detected,
                     t.contacts,
                     t.false_alarms,

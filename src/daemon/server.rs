@@ -10,11 +10,11 @@
 use super::engine::{Engine, Shared, SourceState, StateMsg, StatusEvent};
 use super::notify::Notifier;
 use super::protocol::{self, MAX_REQUEST, Request};
-use crate::pipeline::{Latency, Percentiles};
+use crate::pipeline::{Latency, LatencyReport};
 use mio::net::{UnixListener, UnixStream};
 use mio::{Events, Interest, Poll, Token, Waker};
 use serde::Serialize;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -234,7 +234,7 @@ struct Stats<'a> {
     clients: usize,
     #[serde(flatten)]
     server: &'a ServerCounters,
-    latency_us: BTreeMap<&'static str, Percentiles>,
+    latency_us: LatencyReport,
 }
 
 impl View<'_> {
@@ -276,13 +276,13 @@ impl View<'_> {
             }
             Request::Stats => {
                 let c = &self.shared.counters;
-                let mut latency_us: BTreeMap<&'static str, Percentiles> = self
+                let mut latency_us = self
                     .shared
                     .stages
                     .lock()
-                    .map(|s| s.report().into_iter().collect())
+                    .map(|s| s.report())
                     .unwrap_or_default();
-                latency_us.insert("end_to_end", self.e2e.percentiles());
+                latency_us.push("end_to_end", self.e2e.percentiles());
                 protocol::line(&Stats {
                     class: "STATS",
                     uptime_s: self.shared.started.elapsed().as_secs_f64(),

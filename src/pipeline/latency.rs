@@ -155,11 +155,35 @@ impl StageLatency {
         self.stages.iter_mut().for_each(Latency::reset);
     }
 
-    /// `(stage name, percentiles)` for every stage.
-    pub fn report(&self) -> Vec<(&'static str, Percentiles)> {
-        Stage::ALL
-            .iter()
-            .map(|s| (s.name(), self.get(*s).percentiles()))
-            .collect()
+    /// `(stage name, percentiles)` for every stage, in pipeline order.
+    pub fn report(&self) -> LatencyReport {
+        LatencyReport(
+            Stage::ALL
+                .iter()
+                .map(|s| (s.name(), self.get(*s).percentiles()))
+                .collect(),
+        )
+    }
+}
+
+/// Percentiles by name, in the order they were added; serialises as a JSON object.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LatencyReport(pub Vec<(&'static str, Percentiles)>);
+
+impl LatencyReport {
+    /// Adds a named histogram's percentiles at the end.
+    pub fn push(&mut self, name: &'static str, p: Percentiles) {
+        self.0.push((name, p));
+    }
+}
+
+impl Serialize for LatencyReport {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (k, v) in &self.0 {
+            m.serialize_entry(k, v)?;
+        }
+        m.end()
     }
 }
