@@ -345,3 +345,94 @@ fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
     ]);
     assert!(!ok && err.contains("exists"), "{err}");
 }
+
+#[test]
+fn record_writes_frames_truth_and_states_and_a_sigterm_leaves_a_complete_file() {
+    let dir = crate::util::tempdir();
+    let out = dir.path().join("rec.mcap");
+    let o = out.to_str().unwrap();
+    let (ok, _, err) = crate::util::run(&[
+        "record",
+        "--source",
+        "sim:bend@50",
+        "-o",
+        o,
+        "--frames",
+        "3",
+        "--state",
+    ]);
+    assert!(ok, "{err}");
+    let (ok, info, err) = crate::util::run(&["info", o, "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert_eq!(v["frames"], 3, "{v}");
+    assert_eq!(v["truth_frames"], 3);
+    assert_eq!(v["states"], 3);
+    // Stopped by SIGTERM instead of a count: the file is closed cleanly.
+    let out2 = dir.path().join("term.mcap");
+    let mut child = std::process::Command::new(crate::util::bin())
+        .args(["record", "--source", "sim:rest@20", "-o"])
+        .arg(&out2)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(child.wait().unwrap().success());
+    let (ok, info, err) = crate::util::run(&["info", out2.to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert!(v["frames"].as_u64().unwrap() >= 1, "{v}");
+    assert_eq!(v["complete"], true, "{v}");
+    assert!(v["problems"].as_array().unwrap().is_empty(), "{v}");
+}
+
+#[test]
+fn bench_serves_every_state_to_every_client() {
+    let (ok, out, err) = crate::util::run(&["bench", "--frames", "40", "--clients", "3", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["states"], 40);
+    assert_eq!(
+        v["client_states_received"],
+        serde_json::json!([40, 40, 40]),
+        "{v}"
+    );
+    assert_eq!(v["dropped_ring"], 0);
+    assert!(v["latency_us"]["vision"]["p50"].as_f64().unwrap() > 0.0);
+    assert!(v["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= 120);
+    assert!(v["peak_rss_mb"].as_f64().unwrap() > 1.0);
+}
+
+#[test]
+fn replay_prints_one_state_per_frame_and_a_summary_against_truth() {
+    let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-bend.mcap");
+    let (ok, out, err) = crate::util::run(&["replay", rec.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let states: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(states.len(), 30);
+    assert!(
+        states
+            .iter()
+            .enumerate()
+            .all(|(i, s)| s["seq"] == i as u64 && s["class"] == "STATE")
+    );
+    assert!(
+        err.contains("30 states from 30 frames") && err.contains("against truth (30 frames)"),
+        "{err}"
+    );
+    let (ok, out, err) = crate::util::run(&["replay", rec.to_str().unwrap(), "--quiet", "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["states"], 30);
+    // The bend recording's tip reaches 60 mm; the default model tracks it within millimetres.
+    assert!(v["truth"]["rmse"].as_f64().unwrap() < 2e-3, "{v}");
+    let (ok, _, err) = crate::util::run(&["replay", "/nonexistent.mcap"]);
+    assert!(!ok && err.contains("/nonexistent.mcap"), "{err}");
+}

@@ -4,7 +4,7 @@ use super::run::pipeline_for;
 use anyhow::Context;
 use clap::Args;
 use inflink::daemon::{Engine, EngineOptions, Notifier, Server, ServerOptions, socket};
-use inflink::pipeline::{Percentiles, Stage};
+use inflink::pipeline::LatencyReport;
 use inflink::source::{FrameSlot, Next, Source, SourceError, SourceInfo};
 use inflink::source::{ReplayOptions, ReplaySource};
 use serde::Serialize;
@@ -65,7 +65,7 @@ struct BenchReport {
     dropped_ring: u64,
     dropped_states: u64,
     client_states_received: Vec<u64>,
-    latency_us: Vec<(&'static str, Percentiles)>,
+    latency_us: LatencyReport,
     peak_rss_mb: f64,
 }
 
@@ -181,19 +181,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         .map(|c| c.join().ok().and_then(Result::ok).unwrap_or(0))
         .collect();
     let c = &shared.counters;
-    let mut latency_us: Vec<(&'static str, Percentiles)> = Stage::ALL
-        .iter()
-        .map(|s| {
-            (
-                s.name(),
-                pipeline
-                    .as_ref()
-                    .map(|p| p.latency().get(*s).percentiles())
-                    .unwrap_or_default(),
-            )
-        })
-        .collect();
-    latency_us.push(("end_to_end", e2e.percentiles()));
+    let mut latency_us = pipeline
+        .as_ref()
+        .map(|p| p.latency().report())
+        .unwrap_or_default();
+    latency_us.push("end_to_end", e2e.percentiles());
     let states = a.frames.min(c.processed.load(Relaxed));
     let r = BenchReport {
         input: input.display().to_string(),
@@ -230,7 +222,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         r.client_states_received
     );
     outln!("  latency, us        p50       p90       p99     p99.9       max");
-    for (name, p) in &r.latency_us {
+    for (name, p) in &r.latency_us.0 {
         outln!(
             "    {name:<11} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             p.p50,

@@ -85,21 +85,18 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let slots = a
         .slots
         .map_or(if a.realtime { 8 } else { LOSSLESS_SLOTS }, |s| s as usize);
+    let options = |wake: Arc<dyn inflink::daemon::Wake>| EngineOptions {
+        frame_slots: slots,
+        state_slots: 16,
+        lossless: !a.realtime,
+        wake,
+    };
     let started = Instant::now();
     let (shared, pipeline, e2e) = if let Some(sock) = &a.serve {
         let listener = socket::bind(sock, 0o660, None)?;
         let mut server = Server::new(listener, sock.clone(), ServerOptions::default())
             .context("starting the socket server")?;
-        let mut engine = Engine::start(
-            Box::new(source),
-            pipeline,
-            EngineOptions {
-                frame_slots: slots,
-                state_slots: 16,
-                lossless: !a.realtime,
-                wake: server.waker(),
-            },
-        );
+        let mut engine = Engine::start(Box::new(source), pipeline, options(server.waker()));
         eprintln!(
             "inflink: serving {} on {} (Ctrl-C to stop)",
             a.input.display(),
@@ -114,16 +111,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     } else {
         let parker = Parker::default();
         parker.register();
-        let mut engine = Engine::start(
-            Box::new(source),
-            pipeline,
-            EngineOptions {
-                frame_slots: slots,
-                state_slots: 16,
-                lossless: !a.realtime,
-                wake: Arc::new(parker),
-            },
-        );
+        let mut engine = Engine::start(Box::new(source), pipeline, options(Arc::new(parker)));
         let mut e2e = Latency::default();
         let stdout = std::io::stdout();
         let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
