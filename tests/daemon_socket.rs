@@ -188,6 +188,8 @@ fn greeting_requests_and_errors() {
     let v = c.expect("DEVICES");
     assert_eq!(v["devices"][0]["layout"], "y8i");
     assert_eq!(v["devices"][0]["state"], "streaming");
+    // The cameras on the USB bus, or why they cannot be listed (no USB in a container).
+    assert!(v["usb"].is_array() || v["usb"]["error"].is_string(), "{v}");
 
     // The stage latencies are copied out of the pipeline every 200 ms.
     let deadline = Instant::now() + Duration::from_secs(10);

@@ -14,6 +14,7 @@ use crate::pipeline::{Latency, LatencyReport};
 use mio::net::{UnixListener, UnixStream};
 use mio::{Events, Interest, Poll, Token, Waker};
 use serde::Serialize;
+use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::path::PathBuf;
@@ -88,6 +89,7 @@ pub struct Server {
     status: (String, String),
     counters: ServerCounters,
     e2e: Latency,
+    usb: RefCell<(Option<Instant>, serde_json::Value)>,
 }
 
 impl Client {
@@ -193,6 +195,7 @@ impl Client {
 /// Everything a reply may need to look at.
 struct View<'a> {
     shared: &'a Shared,
+    usb: &'a RefCell<(Option<Instant>, serde_json::Value)>,
     latest: &'a [u8],
     status: &'a (String, String),
     counters: &'a ServerCounters,
@@ -217,7 +220,31 @@ struct Device<'a> {
 struct Devices<'a> {
     class: &'static str,
     devices: Vec<Device<'a>>,
+    /// Known cameras on the USB bus (whether in use or not), or why they cannot be listed.
+    usb: &'a serde_json::Value,
 }
+
+/// The known cameras on the USB bus as JSON: `[{"bus":..,"address":..,"vid_pid":..,"name":..}]`,
+/// or `{"error":"..."}` when the bus cannot be read.
+fn usb_cameras() -> serde_json::Value {
+    match crate::source::usb::list_devices() {
+        Ok(cams) => cams
+            .iter()
+            .map(|c| {
+                serde_json::json!({
+                    "bus": c.bus,
+                    "address": c.address,
+                    "vid_pid": format!("{:04x}:{:04x}", c.vid, c.pid),
+                    "name": c.name,
+                })
+            })
+            .collect(),
+        Err(e) => serde_json::json!({ "error": e.to_string() }),
+    }
+}
+
+/// How long a USB listing is reused for `?DEVICES;` (listing takes milliseconds).
+const USB_LIST_TTL: Duration = Duration::from_secs(2);
 
 #[derive(Serialize)]
 struct Stats<'a> {
@@ -257,6 +284,10 @@ impl View<'_> {
                 })
             }
             Request::Devices => {
+                let mut usb = self.usb.borrow_mut();
+                if usb.0.is_none_or(|t| t.elapsed() > USB_LIST_TTL) {
+                    *usb = (Some(Instant::now()), usb_cameras());
+                }
                 let i = &self.shared.info;
                 let d = &i.header.device;
                 protocol::line(&Devices {
@@ -272,6 +303,7 @@ impl View<'_> {
                         fps: d.fps,
                         state: self.shared.counters.state(),
                     }],
+                    usb: &usb.1,
                 })
             }
             Request::Stats => {
@@ -366,6 +398,7 @@ impl Server {
             status: ("starting".into(), "waiting for the first frame".into()),
             counters: ServerCounters::default(),
             e2e: Latency::default(),
+            usb: RefCell::new((None, serde_json::Value::Null)),
         })
     }
 
@@ -439,6 +472,7 @@ impl Server {
         };
         let view = View {
             shared,
+            usb: &self.usb,
             latest: &self.latest,
             status: &self.status,
             counters: &self.counters,
