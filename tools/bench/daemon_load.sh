@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Load test of the real daemon from outside: `inflink serve` replaying a recording in real time
+# (115 fps for the bundled stereo recordings), CLIENTS watching clients as separate processes
+# (`inflink query watch`), then the daemon's own ?STATS; (end-to-end latency percentiles: frame
+# arrival to the state written to each client's socket; drops), its peak resident memory, and
+# how many states each client received.
+#
+# Usage: tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+clients=${1:-16}
+seconds=${2:-20}
+rec=${3:-recordings/stereo-multi.mcap}
+bin=target/release/inflink
+cargo build --release --quiet
+dir=$(mktemp -d)
+trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$dir"' EXIT
+sock=$dir/inflink.sock
+cat >"$dir/inflink.toml" <<TOML
+[source]
+spec = "replay:$rec"
+realtime = true
+loop = true
+[socket]
+path = "$sock"
+TOML
+"$bin" serve --config "$dir/inflink.toml" 2>"$dir/serve.log" &
+daemon=$!
+for _ in $(seq 100); do [[ -S $sock ]] && break; sleep 0.1; done
+for i in $(seq "$clients"); do
+  "$bin" query --socket "$sock" --timeout 0 watch >"$dir/client$i.jsonl" &
+done
+sleep "$seconds"
+"$bin" query --socket "$sock" stats --pretty
+grep VmHWM "/proc/$daemon/status"
+kill -TERM "$daemon"
+wait "$daemon"
+for i in $(seq "$clients"); do
+  echo "client $i: $(grep -c '"class":"STATE"' "$dir/client$i.jsonl") states"
+done
