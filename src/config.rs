@@ -230,11 +230,13 @@ impl Config {
             options.looping = raw.source.looping;
         }
         let ms = raw.source.frame_timeout_ms;
-        if !(10..=60_000).contains(&ms) {
+        // At most 2 s: a stall must be reported well inside the unit's 5 s watchdog, and a
+        // stop must not wait long for a silent camera.
+        if !(10..=2000).contains(&ms) {
             return Err(bad(
                 "source.frame_timeout_ms",
                 ms.to_string(),
-                "between 10 and 60000 milliseconds".into(),
+                "between 10 and 2000 milliseconds".into(),
             ));
         }
         let mut live = LiveOptions {
@@ -256,8 +258,14 @@ impl Config {
             }
         }
         let s = &raw.socket;
-        if s.path.is_empty() {
-            return Err(bad("socket.path", "\"\"".into(), "a file path".into()));
+        // Unix socket paths are limited to 107 bytes, and the socket is bound under a
+        // temporary name a few bytes longer before it is renamed into place.
+        if s.path.is_empty() || s.path.len() > 90 {
+            return Err(bad(
+                "socket.path",
+                format!("\"{}\"", s.path),
+                "a file path of 1 to 90 bytes".into(),
+            ));
         }
         let mode = u32::from_str_radix(s.mode.trim_start_matches("0o"), 8)
             .ok()
@@ -422,6 +430,13 @@ mod tests {
         assert!(e.contains("pipeline.clahe") && e.contains("\"off\""), "{e}");
         let e = err("[source]\nspec = \"sim:dance\"\n");
         assert!(e.contains("source.spec") && e.contains("dance"), "{e}");
+        let e = err("[source]\nframe_timeout_ms = 5000\n");
+        assert!(
+            e.contains("source.frame_timeout_ms = 5000") && e.contains("2000"),
+            "{e}"
+        );
+        let e = err(&format!("[socket]\npath = \"/{}\"\n", "x".repeat(100)));
+        assert!(e.contains("socket.path") && e.contains("90 bytes"), "{e}");
         let e = err("[log]\nlevel = \"loud\"\n");
         assert!(e.contains("log.level") && e.contains("\"debug\""), "{e}");
         let e = err("[socket]\nmax_clients = \"many\"\n");

@@ -227,3 +227,32 @@ fn a_full_ring_drops_and_counts_when_paced() {
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "still in order");
     assert!(seqs.len() as u64 + dropped <= frames_in);
 }
+
+#[test]
+fn a_looping_replay_keeps_sequence_numbers_times_and_truth_increasing_and_matched() {
+    use inflink::source::{FrameSlot, Next};
+    let mut src = ReplaySource::open(
+        &recording("stereo-bend.mcap"),
+        ReplayOptions {
+            realtime: false,
+            looping: true,
+        },
+    )
+    .unwrap();
+    let mut slot = FrameSlot::new(src.info().header.device.frame_bytes());
+    let mut last: Option<(u64, u64)> = None;
+    let mut first_pass_offset = None;
+    for i in 0..75 {
+        assert_eq!(src.next_frame(&mut slot).unwrap(), Next::Frame);
+        let t = slot.truth.as_ref().expect("every bundled frame has truth");
+        assert_eq!(t.seq, slot.seq, "frame {i}: the truth is this frame's");
+        // Truth time and frame time keep the same relation on every pass.
+        let off = t.t_ns as i128 - slot.host_ns as i128;
+        assert_eq!(*first_pass_offset.get_or_insert(off), off, "frame {i}");
+        if let Some((seq, ns)) = last {
+            assert_eq!(slot.seq, seq + 1, "frame {i}: consecutive across loops");
+            assert!(slot.host_ns > ns, "frame {i}: time keeps increasing");
+        }
+        last = Some((slot.seq, slot.host_ns));
+    }
+}

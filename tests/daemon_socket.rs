@@ -318,9 +318,10 @@ fn a_client_that_stops_reading_loses_old_states_is_told_and_then_cut_off_without
             seqs.push(v["seq"].as_u64().unwrap());
         }
     }
-    // 150 states at 115 fps is 1.3 s; the stalled client must not have slowed that down.
+    // 150 states at 115 fps is 1.3 s; a debug build on a loaded machine may be slower, but a
+    // stalled client must not hold the others for long (nor lose them states: below).
     assert!(
-        start.elapsed() < Duration::from_secs(4),
+        start.elapsed() < Duration::from_secs(20),
         "{:?}",
         start.elapsed()
     );
@@ -515,7 +516,16 @@ fn query_is_a_working_client() {
         );
         String::from_utf8(out.stdout).unwrap()
     };
-    let state: serde_json::Value = serde_json::from_str(run(&["state"]).trim()).unwrap();
+    // Before the first frame (a loaded machine) the answer is a STATUS saying why.
+    let mut state = serde_json::Value::Null;
+    for _ in 0..200 {
+        state = serde_json::from_str(run(&["state"]).trim()).unwrap();
+        if state["class"] == "STATE" {
+            break;
+        }
+        assert_eq!(state["class"], "STATUS", "{state}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert_eq!(state["class"], "STATE");
     let watched = run(&["watch", "--count", "5"]);
     let n = watched
@@ -542,9 +552,23 @@ fn a_client_that_pauses_is_told_exactly_how_many_states_it_lost() {
     c.expect("VERSION");
     c.send("?WATCH={\"enable\":true}");
     c.expect("WATCH");
-    // Not reading for 3 s: the kernel's socket buffer (about 200 KB, some 150 states) and
-    // then the client's queue fill up, and states are dropped for it.
-    std::thread::sleep(Duration::from_secs(3));
+    // Not reading: the kernel's socket buffer (about 200 KB, some 150 states) and then the
+    // client's queue fill up, and states are dropped for it. Another client watches the
+    // count, so that a slow machine only makes the pause longer.
+    let mut observer = d.client();
+    observer.expect("VERSION");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        observer.send("?STATS;");
+        if observer.expect("STATS")["client_drops"].as_u64().unwrap() > 20 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no states dropped for a client that does not read"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
     let (mut seqs, mut reported) = (Vec::new(), 0u64);
     while seqs.len() < 400 {
         let v = c.next().expect("the client is still connected");
@@ -571,4 +595,37 @@ fn a_client_that_pauses_is_told_exactly_how_many_states_it_lost() {
         gaps >= reported && gaps <= reported + ring,
         "{gaps} missing, {reported} reported, {ring} dropped in the ring"
     );
+}
+
+#[test]
+fn a_client_that_sends_and_shuts_down_its_side_still_gets_the_reply() {
+    // As `echo '?STATE;' | socat - UNIX-CONNECT:...` does.
+    let d = Daemon::looping("");
+    let mut c = d.client();
+    c.expect("VERSION");
+    let mut got_state = false;
+    for _ in 0..100 {
+        let mut s = UnixStream::connect(&d.sock).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        s.write_all(b"?STATE;\n").unwrap();
+        s.shutdown(std::net::Shutdown::Write).unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines[0]["class"], "VERSION");
+        assert_eq!(
+            lines.len(),
+            2,
+            "the greeting, the reply, then the end: {text}"
+        );
+        if lines[1]["class"] == "STATE" {
+            got_state = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(got_state);
 }

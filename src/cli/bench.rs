@@ -74,6 +74,7 @@ struct Gated {
     inner: ReplaySource,
     ready: Arc<AtomicUsize>,
     want: usize,
+    open: bool,
 }
 
 impl Source for Gated {
@@ -81,9 +82,14 @@ impl Source for Gated {
         self.inner.info()
     }
     fn next_frame(&mut self, slot: &mut FrameSlot) -> Result<Next, SourceError> {
-        let deadline = Instant::now() + std::time::Duration::from_secs(10);
-        while self.ready.load(Relaxed) < self.want && Instant::now() < deadline {
-            std::thread::sleep(std::time::Duration::from_millis(1));
+        // Once, for the first frame: a client that never gets to watch (refused, say) holds
+        // the start back 10 s at most, not every frame.
+        if !self.open {
+            let deadline = Instant::now() + std::time::Duration::from_secs(10);
+            while self.ready.load(Relaxed) < self.want && Instant::now() < deadline {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            self.open = true;
         }
         self.inner.next_frame(slot)
     }
@@ -126,6 +132,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         inner: source,
         ready: ready.clone(),
         want: a.clients,
+        open: false,
     };
     let dir = tempfile::tempdir().context("making a directory for the socket")?;
     let path = dir.path().join("bench.sock");

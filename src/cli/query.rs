@@ -48,7 +48,7 @@ pub struct QueryArgs {
     /// With `watch`: stop after this many states.
     #[arg(long, short = 'n')]
     count: Option<u64>,
-    /// Give up if the daemon says nothing for this long, seconds.
+    /// Give up if the daemon says nothing for this long, seconds (0: wait for ever).
     #[arg(long, default_value_t = 5.0)]
     timeout: f64,
     /// Indent the JSON.
@@ -71,8 +71,11 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
             path.display()
         )
     })?;
-    if a.timeout > 0.0 && a.timeout.is_finite() {
-        stream.set_read_timeout(Some(Duration::from_secs_f64(a.timeout)))?;
+    // 0 (or anything not a usable duration) waits for ever.
+    if let Ok(t) = Duration::try_from_secs_f64(a.timeout) {
+        if !t.is_zero() {
+            stream.set_read_timeout(Some(t))?;
+        }
     }
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);

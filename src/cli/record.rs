@@ -56,9 +56,15 @@ pub struct RecordArgs {
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<()> {
-    if let Some(s) = a.seconds {
-        anyhow::ensure!(s.is_finite() && s > 0.0, "--seconds {s}: must be above 0");
-    }
+    let limit = a
+        .seconds
+        .map(|s| {
+            Duration::try_from_secs_f64(s)
+                .ok()
+                .filter(|d| !d.is_zero())
+                .ok_or_else(|| anyhow::anyhow!("--seconds {s}: must be above 0 and finite"))
+        })
+        .transpose()?;
     let stop = stop_on_signals()?;
     let source = a
         .source
@@ -76,7 +82,6 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     parker.register();
     let mut capture = Capture::start(source, 16, lossless, Arc::new(parker));
     let started = Instant::now();
-    let limit = a.seconds.map(Duration::from_secs_f64);
     let bar = super::counter("recording", "frames");
     let mut frame = RawFrame {
         seq: 0,
@@ -99,8 +104,8 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
                 capture.shared.stop();
             }
             let Some(slot) = capture.frames.receive() else {
-                if capture.finished() || (capture.shared.stopping() && capture.frames.queued() == 0)
-                {
+                // Only once the capture thread has stopped: the frame it holds still comes.
+                if capture.finished() {
                     break;
                 }
                 std::thread::park_timeout(PARK);

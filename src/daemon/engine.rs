@@ -97,6 +97,8 @@ pub struct Counters {
     /// Nanoseconds since the engine started at the last sign of life of the capture path
     /// (a frame, or a reconnection attempt): the watchdog is fed only while this moves.
     pub alive_ns: AtomicU64,
+    /// Nanoseconds since the engine started at the pipeline thread's last finished frame.
+    pub pipeline_ns: AtomicU64,
     state: AtomicU8,
 }
 
@@ -144,6 +146,20 @@ impl Shared {
     pub fn since_alive(&self) -> Duration {
         let at = Duration::from_nanos(self.counters.alive_ns.load(Relaxed));
         self.started.elapsed().saturating_sub(at)
+    }
+
+    /// Whether the daemon is working within `within`: the capture thread shows life (frames,
+    /// or retries of a lost camera), and while frames flow the pipeline thread keeps finishing
+    /// them (a wedged or dead pipeline thread stops this).
+    pub fn healthy(&self, within: Duration) -> bool {
+        let c = &self.counters;
+        let since = |ns: &AtomicU64| {
+            self.started
+                .elapsed()
+                .saturating_sub(Duration::from_nanos(ns.load(Relaxed)))
+        };
+        since(&c.alive_ns) < within
+            && (c.state() != SourceState::Streaming || since(&c.pipeline_ns) < within)
     }
 }
 
@@ -219,6 +235,11 @@ impl Engine {
     /// Whether both threads have finished and every state has been received.
     pub fn finished(&self) -> bool {
         self.worker.as_ref().is_none_or(JoinHandle::is_finished) && self.states.queued() == 0
+    }
+
+    /// Whether the pipeline thread has finished (after a stop, once the frame in hand is done).
+    pub fn pipeline_stopped(&self) -> bool {
+        self.worker.as_ref().is_none_or(JoinHandle::is_finished)
     }
 
     /// Stops the threads and returns the pipeline (with its latency and truth scores).
@@ -535,6 +556,8 @@ fn work(
         match pipeline.process(&slot) {
             Ok(state) => {
                 c.processed.fetch_add(1, Relaxed);
+                c.pipeline_ns
+                    .store(shared.started.elapsed().as_nanos() as u64, Relaxed);
                 if state.tip.is_some() != tip_known {
                     tip_known = state.tip.is_some();
                     let message = if tip_known {

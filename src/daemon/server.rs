@@ -50,13 +50,24 @@ impl Default for ServerOptions {
     }
 }
 
+/// What a queued message is, for the drop rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Msg {
+    /// A streamed state, with its frame's arrival (for the end-to-end latency).
+    State(Instant),
+    /// A reply or a STATUS message.
+    Other,
+    /// An OVERFLOW notice: never dropped, or the client would not hear of the drops.
+    Notice,
+}
+
 struct Client {
     stream: UnixStream,
     input: Vec<u8>,
     discarding: bool,
     out: VecDeque<u8>,
-    /// Length of each queued message, and for states the frame's arrival.
-    msgs: VecDeque<(usize, Option<Instant>)>,
+    /// Length and kind of each queued message, oldest first.
+    msgs: VecDeque<(usize, Msg)>,
     /// Bytes of the front message already written.
     sent: usize,
     watching: bool,
@@ -64,7 +75,10 @@ struct Client {
     dropped_total: u64,
     dropped_in_a_row: u64,
     last_progress: Instant,
+    /// The socket failed or the client is gone: close it.
     closed: bool,
+    /// The client shut down its sending side: answer what it asked, then close.
+    eof: bool,
 }
 
 /// Counters of the server, for `?STATS;`.
@@ -107,29 +121,34 @@ impl Client {
             dropped_in_a_row: 0,
             last_progress: Instant::now(),
             closed: false,
+            eof: false,
         }
     }
 
-    /// Queues one message, dropping the oldest whole messages not yet begun to make room.
-    /// Returns the states dropped.
-    fn enqueue(&mut self, bytes: &[u8], state_arrived: Option<Instant>, cap: usize) -> u64 {
+    /// Queues one message, dropping the oldest whole messages not yet begun (never an
+    /// OVERFLOW notice) to make room. Returns the states dropped.
+    fn enqueue(&mut self, bytes: &[u8], kind: Msg, cap: usize) -> u64 {
+        let is_state = |k: Msg| u64::from(matches!(k, Msg::State(_)));
         let mut dropped = 0;
         if bytes.len() > cap {
-            return u64::from(state_arrived.is_some());
+            return is_state(kind);
         }
         while self.out.len() + bytes.len() > cap {
-            let idx = usize::from(self.sent > 0);
-            let Some(&(len, arrived)) = self.msgs.get(idx) else {
-                // Only the message being written is left, and it is in the way.
-                return dropped + u64::from(state_arrived.is_some());
+            // The front message may be partly written already; it stays.
+            let first = usize::from(self.sent > 0);
+            let Some(idx) = (first..self.msgs.len()).find(|&i| self.msgs[i].1 != Msg::Notice)
+            else {
+                return dropped + is_state(kind);
             };
-            let start = if idx == 1 { self.msgs[0].0 } else { 0 };
+            // `out` holds only the unwritten part of the front message.
+            let start = self.msgs.iter().take(idx).map(|m| m.0).sum::<usize>() - self.sent;
+            let (len, k) = self.msgs[idx];
             self.out.drain(start..start + len);
             self.msgs.remove(idx);
-            dropped += u64::from(arrived.is_some());
+            dropped += is_state(k);
         }
         self.out.extend(bytes);
-        self.msgs.push_back((bytes.len(), state_arrived));
+        self.msgs.push_back((bytes.len(), kind));
         dropped
     }
 
@@ -143,10 +162,10 @@ impl Client {
                 total: self.dropped_total,
             });
             self.dropped_unreported = 0;
-            let d = self.enqueue(&notice, None, cap);
+            let d = self.enqueue(&notice, Msg::Notice, cap);
             self.note_drops(d);
         }
-        let d = self.enqueue(line, Some(arrived), cap);
+        let d = self.enqueue(line, Msg::State(arrived), cap);
         self.note_drops(d);
         d
     }
@@ -170,13 +189,13 @@ impl Client {
                     self.sent += n;
                     self.last_progress = Instant::now();
                     self.dropped_in_a_row = 0;
-                    while let Some(&(len, arrived)) = self.msgs.front() {
+                    while let Some(&(len, kind)) = self.msgs.front() {
                         if self.sent < len {
                             break;
                         }
                         self.sent -= len;
                         self.msgs.pop_front();
-                        if let Some(t) = arrived {
+                        if let Msg::State(t) = kind {
                             e2e.record(t.elapsed());
                         }
                     }
@@ -350,7 +369,7 @@ fn handle_input(client: &mut Client, bytes: &[u8], view: &View, cap: usize) {
                     Err(_) => Some(protocol::error("request is not UTF-8")),
                 };
                 if let Some(r) = reply {
-                    let d = client.enqueue(&r, None, cap);
+                    let d = client.enqueue(&r, Msg::Other, cap);
                     client.note_drops(d);
                 }
             }
@@ -362,9 +381,10 @@ fn handle_input(client: &mut Client, bytes: &[u8], view: &View, cap: usize) {
                 client.input.clear();
                 let e =
                     protocol::error(&format!("request longer than {MAX_REQUEST} bytes refused"));
-                let d = client.enqueue(&e, None, cap);
+                let d = client.enqueue(&e, Msg::Other, cap);
                 client.note_drops(d);
-            } else {
+            } else if b != b'\r' {
+                // A CRLF line is the same request as an LF one.
                 client.input.push(b);
             }
         }
@@ -447,7 +467,7 @@ impl Server {
                     let mut c = Client::new(stream, self.options.queue_bytes);
                     c.enqueue(
                         &protocol::line(&protocol::Version::current()),
-                        None,
+                        Msg::Other,
                         self.options.queue_bytes,
                     );
                     c.flush(&mut self.e2e);
@@ -480,10 +500,10 @@ impl Server {
             e2e: &self.e2e,
         };
         let mut buf = [0u8; 1024];
-        loop {
+        while !client.eof {
             match client.stream.read(&mut buf) {
                 Ok(0) => {
-                    client.closed = true;
+                    client.eof = true;
                     break;
                 }
                 Ok(n) => handle_input(client, &buf[..n], &view, self.options.queue_bytes),
@@ -521,7 +541,7 @@ impl Server {
         let cap = self.options.queue_bytes;
         for c in self.clients.iter_mut().flatten() {
             if c.watching {
-                let d = c.enqueue(&line, None, cap);
+                let d = c.enqueue(&line, Msg::Other, cap);
                 c.note_drops(d);
                 c.flush(&mut self.e2e);
             }
@@ -542,7 +562,7 @@ impl Server {
                     c.dropped_total
                 );
             }
-            if slow || c.closed {
+            if slow || c.closed || (c.eof && c.out.is_empty()) {
                 let _ = self.poll.registry().deregister(&mut c.stream);
                 *slot = None;
             }
@@ -619,8 +639,7 @@ impl Server {
                 self.broadcast_status(&name, &message);
             }
             self.sweep();
-            let alive = shared.since_alive() < notify.watchdog().unwrap_or(Duration::MAX);
-            notify.tick(alive);
+            notify.tick(shared.healthy(notify.watchdog().unwrap_or(Duration::MAX)));
             if last_status.elapsed() >= Duration::from_secs(2) {
                 last_status = Instant::now();
                 let c = &shared.counters;
@@ -657,9 +676,21 @@ impl Server {
     }
 
     /// Tells clients the daemon is stopping, gives them a moment to read it, and closes.
-    fn shutdown(&mut self, engine: &Engine, notify: &mut Notifier) {
+    fn shutdown(&mut self, engine: &mut Engine, notify: &mut Notifier) {
         notify.stopping();
         engine.shared.stop();
+        // The frame in hand is finished: its state still goes out, then the goodbye.
+        let until = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < until {
+            while let Some(m) = engine.states.receive() {
+                self.broadcast_state(&m);
+                engine.states.give_back(m);
+            }
+            if engine.pipeline_stopped() && engine.states.queued() == 0 {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         self.broadcast_status("stopping", "inflink is shutting down");
         let until = Instant::now() + Duration::from_millis(200);
         while Instant::now() < until
@@ -681,5 +712,68 @@ impl Server {
 impl Drop for Server {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(tag: char, len: usize) -> Vec<u8> {
+        let mut v = vec![tag as u8; len - 1];
+        v.push(b'\n');
+        v
+    }
+
+    #[test]
+    fn dropping_keeps_the_partly_written_front_message_and_whole_lines() {
+        let (a, mut b) = UnixStream::pair().unwrap();
+        let mut c = Client::new(a, 1000);
+        let now = Instant::now();
+        for tag in ['A', 'B', 'C'] {
+            assert_eq!(c.enqueue(&line(tag, 300), Msg::State(now), 1000), 0);
+        }
+        // The socket took 40 bytes of A.
+        c.out.drain(..40);
+        c.sent = 40;
+        // D needs room: B, the oldest message not begun, goes; A's rest stays.
+        assert_eq!(c.enqueue(&line('D', 300), Msg::State(now), 1000), 1);
+        let mut want = line('A', 300)[40..].to_vec();
+        want.extend(line('C', 300));
+        want.extend(line('D', 300));
+        assert_eq!(c.out.iter().copied().collect::<Vec<u8>>(), want);
+        // A notice is never dropped: E pushes out C and D but not the notice.
+        c.enqueue(&line('N', 100), Msg::Notice, 1000);
+        assert_eq!(c.enqueue(&line('E', 500), Msg::State(now), 1000), 2);
+        let mut want = line('A', 300)[40..].to_vec();
+        want.extend(line('N', 100));
+        want.extend(line('E', 500));
+        assert_eq!(c.out.iter().copied().collect::<Vec<u8>>(), want);
+        // Everything written arrives as whole lines after A's first 40 bytes.
+        let mut e2e = Latency::default();
+        c.flush(&mut e2e);
+        assert!(c.out.is_empty() && c.msgs.is_empty() && c.sent == 0);
+        let mut got = Vec::new();
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = b.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            got.extend_from_slice(&buf[..n]);
+        }
+        assert_eq!(got, want);
+        assert_eq!(e2e.count(), 2, "two states finished: A and E");
+    }
+
+    #[test]
+    fn a_message_larger_than_the_queue_is_dropped_alone() {
+        let (a, _b) = UnixStream::pair().unwrap();
+        let mut c = Client::new(a, 100);
+        assert_eq!(c.enqueue(&line('A', 50), Msg::Other, 100), 0);
+        assert_eq!(
+            c.enqueue(&line('B', 200), Msg::State(Instant::now()), 100),
+            1
+        );
+        assert_eq!(c.out.len(), 50);
     }
 }

@@ -36,6 +36,20 @@ pub enum PipelineError {
     /// The model cannot be used.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The calibration does not describe the device's images.
+    #[error("the calibration's {eye} eye is {cal_w}x{cal_h}, but the device sends {w}x{h} eyes")]
+    EyeSize {
+        /// The eye's name.
+        eye: String,
+        /// Calibrated width.
+        cal_w: u32,
+        /// Calibrated height.
+        cal_h: u32,
+        /// Device width.
+        w: u32,
+        /// Device height.
+        h: u32,
+    },
 }
 
 /// Why one frame gave no state.
@@ -99,6 +113,23 @@ impl Pipeline {
             .clone()
             .ok_or(PipelineError::Missing("link geometry"))?;
         let d = &header.device;
+        if calibration.eyes.len() < d.layout.eyes() {
+            return Err(PipelineError::Missing("calibration for every eye"));
+        }
+        if let Some(e) = calibration
+            .eyes
+            .iter()
+            .take(d.layout.eyes())
+            .find(|e| (e.width, e.height) != (d.width, d.height))
+        {
+            return Err(PipelineError::EyeSize {
+                eye: e.name.clone(),
+                cal_w: e.width,
+                cal_h: e.height,
+                w: d.width,
+                h: d.height,
+            });
+        }
         let key = CameraKey::new(d.layout, (d.width, d.height), &calibration, &geometry);
         model.check_camera(&key, model_path)?;
         let clip = settings.clahe.unwrap_or_else(|| {

@@ -25,6 +25,9 @@ pub struct ReplayOptions {
     pub looping: bool,
 }
 
+/// A frame read from the file (offsets applied) with its truth.
+type Pending = (crate::frame::RawFrame, Option<Box<crate::recording::Truth>>);
+
 /// Messages read ahead, in file order.
 const READ_AHEAD: usize = 24;
 
@@ -45,9 +48,14 @@ pub struct ReplaySource {
     /// Added to sequence numbers and timestamps on each loop.
     seq_offset: u64,
     ns_offset: u64,
-    /// Last sequence number, host timestamp and frame period handed out (before offsets).
-    last: Option<(u64, u64, u64)>,
+    /// Last host timestamp and frame period handed out this pass (before offsets).
+    last: Option<(u64, u64)>,
+    /// Largest sequence number and host timestamp of this pass: the next pass starts above
+    /// them even if the recording's clock stepped back.
+    high: (u64, u64),
     first: Option<(u64, u64)>,
+    /// A frame read but not yet due (real-time replay of a long gap), with its truth.
+    held: Option<Pending>,
     /// Real-time pacing: the wall-clock instant and recorded timestamp of the first frame.
     clock: Option<(Instant, u64)>,
     problems: Vec<String>,
@@ -120,7 +128,9 @@ impl ReplaySource {
             seq_offset: 0,
             ns_offset: 0,
             last: None,
+            high: (0, 0),
             first: None,
+            held: None,
             clock: None,
             problems: Vec::new(),
             frames: 0,
@@ -162,39 +172,37 @@ impl ReplaySource {
             self.ended = true;
             return false;
         }
-        let (Some((first_seq, first_ns)), Some((seq, ns, period))) = (self.first, self.last) else {
+        let (Some((first_seq, first_ns)), Some((_, period))) = (self.first, self.last) else {
             return false;
         };
-        self.seq_offset += seq + 1 - first_seq;
-        self.ns_offset += ns + period - first_ns;
+        // `high` includes the first frame, so neither difference can be negative.
+        self.seq_offset += self.high.0 + 1 - first_seq;
+        self.ns_offset += self.high.1 + period - first_ns;
         self.frames = 0;
+        self.last = None;
         true
     }
-}
 
-impl Source for ReplaySource {
-    fn info(&self) -> &SourceInfo {
-        &self.info
-    }
-
-    fn next_frame(&mut self, slot: &mut FrameSlot) -> Result<Next, SourceError> {
+    /// The next frame of the file, with offsets applied, and its truth.
+    fn read_frame(&mut self) -> Result<Option<Pending>, SourceError> {
         loop {
             if std::mem::take(&mut self.pass_end) && !self.restart() {
-                return Ok(Next::End);
+                return Ok(None);
             }
             if self.ended {
-                return Ok(Next::End);
+                return Ok(None);
             }
             let Some(item) = self.next_item()? else {
                 continue;
             };
-            let Item::Frame(f) = item else { continue };
+            let Item::Frame(mut f) = item else { continue };
             // The truth of a frame follows it; anything else is kept for the next call.
-            slot.truth = None;
+            let mut truth = None;
             match self.next_item()? {
                 Some(Item::Truth(mut t)) if t.seq == f.seq => {
                     t.seq += self.seq_offset;
-                    slot.truth = Some(t);
+                    t.t_ns += self.ns_offset;
+                    truth = Some(t);
                 }
                 Some(other) => self.peeked = Some(other),
                 // The pass ended right after this frame: it is delivered now, and the next
@@ -202,23 +210,58 @@ impl Source for ReplaySource {
                 None => {}
             }
             let period = match self.last {
-                Some((_, ns, _)) if f.host_ns > ns => f.host_ns - ns,
-                Some((_, _, p)) => p,
+                Some((ns, _)) if f.host_ns > ns => f.host_ns - ns,
+                Some((_, p)) => p,
                 None => (1e9 / self.info.header.device.fps.max(1.0)) as u64,
             };
-            self.first.get_or_insert((f.seq, f.host_ns));
-            self.last = Some((f.seq, f.host_ns, period));
-            self.frames += 1;
-            slot.seq = f.seq + self.seq_offset;
-            slot.device_ns = f.device_ns + self.ns_offset;
-            slot.host_ns = f.host_ns + self.ns_offset;
-            if self.options.realtime {
-                let (t0, ns0) = *self.clock.get_or_insert((Instant::now(), slot.host_ns));
-                sleep_until(t0 + Duration::from_nanos(slot.host_ns.saturating_sub(ns0)));
+            if self.frames == 0 {
+                self.first = Some((f.seq, f.host_ns));
+                self.high = (f.seq, f.host_ns);
             }
-            slot.fill(&f.bytes)?;
-            return Ok(Next::Frame);
+            self.high = (self.high.0.max(f.seq), self.high.1.max(f.host_ns));
+            self.last = Some((f.host_ns, period));
+            self.frames += 1;
+            f.seq += self.seq_offset;
+            f.device_ns += self.ns_offset;
+            f.host_ns += self.ns_offset;
+            return Ok(Some((f, truth)));
         }
+    }
+}
+
+/// Longest a real-time replay sleeps in one call: a longer gap in the recording is reported as
+/// a stall (`Next::Timeout`) and waited out over several calls, so a stop is never held up.
+const MAX_PACE_SLEEP: Duration = Duration::from_millis(500);
+
+impl Source for ReplaySource {
+    fn info(&self) -> &SourceInfo {
+        &self.info
+    }
+
+    fn next_frame(&mut self, slot: &mut FrameSlot) -> Result<Next, SourceError> {
+        let (f, truth) = match self.held.take() {
+            Some(h) => h,
+            None => match self.read_frame()? {
+                Some(h) => h,
+                None => return Ok(Next::End),
+            },
+        };
+        if self.options.realtime {
+            let (t0, ns0) = *self.clock.get_or_insert((Instant::now(), f.host_ns));
+            let due = t0 + Duration::from_nanos(f.host_ns.saturating_sub(ns0));
+            if due > Instant::now() + MAX_PACE_SLEEP {
+                std::thread::sleep(MAX_PACE_SLEEP);
+                self.held = Some((f, truth));
+                return Ok(Next::Timeout);
+            }
+            sleep_until(due);
+        }
+        slot.seq = f.seq;
+        slot.device_ns = f.device_ns;
+        slot.host_ns = f.host_ns;
+        slot.truth = truth;
+        slot.fill(&f.bytes)?;
+        Ok(Next::Frame)
     }
 
     fn problems(&self) -> Vec<String> {
