@@ -100,6 +100,7 @@ struct RawPipeline {
     model: String,
     clahe: toml::Value,
     frame_slots: u64,
+    parallel_eyes: bool,
 }
 
 impl Default for RawPipeline {
@@ -108,6 +109,7 @@ impl Default for RawPipeline {
             model: String::new(),
             clahe: toml::Value::String("auto".into()),
             frame_slots: 8,
+            parallel_eyes: false,
         }
     }
 }
@@ -163,6 +165,8 @@ pub struct Config {
     pub clahe: ClaheChoice,
     /// Frame slots between capture and pipeline.
     pub frame_slots: usize,
+    /// Process a stereo frame's eyes on two threads at once.
+    pub parallel_eyes: bool,
     /// Log filter (`error`, `warn`, `info`, `debug`, `trace`).
     pub log_level: String,
 }
@@ -344,6 +348,7 @@ impl Config {
             model: (!raw.pipeline.model.is_empty()).then(|| PathBuf::from(&raw.pipeline.model)),
             clahe,
             frame_slots: frame_slots as usize,
+            parallel_eyes: raw.pipeline.parallel_eyes,
             log_level: level,
         })
     }
@@ -404,6 +409,7 @@ mod tests {
         assert_eq!(shipped.model, builtin.model);
         assert_eq!(shipped.clahe, builtin.clahe);
         assert_eq!(shipped.frame_slots, builtin.frame_slots);
+        assert_eq!(shipped.parallel_eyes, builtin.parallel_eyes);
         assert_eq!(shipped.log_level, builtin.log_level);
         assert_eq!(shipped.live.frame_timeout, builtin.live.frame_timeout);
     }

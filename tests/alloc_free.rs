@@ -169,7 +169,14 @@ fn the_daemon_pipeline_allocates_nothing_per_frame() {
     use inflink::estimate::model::{Model, default_model_path};
     use inflink::pipeline::{Pipeline, Settings};
     use inflink::source::{FrameSlot, Next, ReplayOptions, ReplaySource, Source};
-    for name in ["stereo-contact.mcap", "stereo-led.mcap", "mono-bend.mcap"] {
+    for (name, parallel_eyes) in [
+        ("stereo-contact.mcap", false),
+        ("stereo-led.mcap", false),
+        ("mono-bend.mcap", false),
+        // With the second eye on its own thread, the pipeline thread's part (this thread is
+        // the one counted; the eye thread runs the same EyeProcessor as above).
+        ("stereo-contact.mcap", true),
+    ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("recordings")
             .join(name);
@@ -184,14 +191,12 @@ fn the_daemon_pipeline_allocates_nothing_per_frame() {
             slots.push(s);
         }
         let model = default_model_path(&h);
-        let mut p = Pipeline::new(
-            &h,
-            "replay",
-            Model::load(&model).unwrap(),
-            &model,
-            Settings::default(),
-        )
-        .unwrap();
+        let settings = Settings {
+            parallel_eyes,
+            ..Settings::default()
+        };
+        let mut p =
+            Pipeline::new(&h, "replay", Model::load(&model).unwrap(), &model, settings).unwrap();
         let mut seen = 0u64;
         let n = allocations(|| {
             for s in &slots {

@@ -13,9 +13,14 @@ use std::process::Command;
 const REGEN: &str = "INFLINK_REGEN_GOLDENS";
 
 fn transcript(rec: &Path) -> String {
+    transcript_with(rec, &[])
+}
+
+fn transcript_with(rec: &Path, args: &[&str]) -> String {
     let out = Command::new(crate::util::bin())
         .arg("replay")
         .arg(rec)
+        .args(args)
         .output()
         .unwrap();
     assert!(
@@ -88,4 +93,11 @@ fn every_bundled_recording_replays_to_its_golden_transcript() {
         );
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn both_eyes_at_once_give_the_same_states() {
+    let rec = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-contact.mcap");
+    let want = std::fs::read_to_string(rec.with_extension("chk")).unwrap();
+    assert_eq!(transcript_with(&rec, &["--parallel-eyes"]), want);
 }

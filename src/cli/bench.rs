@@ -48,6 +48,10 @@ pub struct BenchArgs {
     /// Model file (default: the model for the recording's camera).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Process the second eye of a stereo frame on its own thread, at the same time as the
+    /// first (lower median latency; see the README's Performance section for the tail).
+    #[arg(long)]
+    parallel_eyes: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -126,7 +130,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             looping: true,
         },
     )?;
-    let (pipeline, _) = pipeline_for(&source, a.model.as_deref(), None)?;
+    let (pipeline, _) = pipeline_for(&source, a.model.as_deref(), None, a.parallel_eyes)?;
     let ready = Arc::new(AtomicUsize::new(0));
     let source = Gated {
         inner: source,

@@ -71,7 +71,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         .open(&LiveOptions::default())
         .context("opening the source")?;
     let mut pipeline = if a.state {
-        Some(pipeline_for(&*source, a.model.as_deref(), None)?.0)
+        Some(pipeline_for(&*source, a.model.as_deref(), None, false)?.0)
     } else {
         None
     };

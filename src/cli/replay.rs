@@ -53,6 +53,10 @@ pub struct ReplayArgs {
     /// CLAHE before Otsu: auto (on for LED-lit recordings), off, or a clip limit.
     #[arg(long, default_value = "auto", value_parser = parse_clahe_arg)]
     clahe: ClaheChoice,
+    /// Process the second eye of a stereo frame on its own thread, at the same time as the
+    /// first (lower median latency; see the README's Performance section for the tail).
+    #[arg(long)]
+    parallel_eyes: bool,
     /// Print only the summary, not the states.
     #[arg(long, short)]
     quiet: bool,
@@ -81,7 +85,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         looping: a.looping,
     };
     let source = ReplaySource::open(&a.input, options)?;
-    let (pipeline, model) = pipeline_for(&source, a.model.as_deref(), a.clahe)?;
+    let (pipeline, model) = pipeline_for(&source, a.model.as_deref(), a.clahe, a.parallel_eyes)?;
     let slots = a
         .slots
         .map_or(if a.realtime { 8 } else { LOSSLESS_SLOTS }, |s| s as usize);

@@ -28,6 +28,7 @@ pub fn pipeline_for(
     source: &dyn Source,
     model: Option<&Path>,
     clahe: ClaheChoice,
+    parallel_eyes: bool,
 ) -> anyhow::Result<(Pipeline, PathBuf)> {
     let info = source.info();
     let path = model.map_or_else(|| default_model_path(&info.header), Path::to_path_buf);
@@ -39,7 +40,11 @@ pub fn pipeline_for(
             "loading the model".to_string()
         }
     })?;
-    let p = Pipeline::new(&info.header, info.kind, m, &path, Settings { clahe })
+    let settings = Settings {
+        clahe,
+        parallel_eyes,
+    };
+    let p = Pipeline::new(&info.header, info.kind, m, &path, settings)
         .with_context(|| format!("{}: cannot estimate from this source", info.path))?;
     Ok((p, path))
 }

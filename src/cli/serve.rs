@@ -74,7 +74,12 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         .source
         .open(&config.live)
         .context("opening the source")?;
-    let (pipeline, model) = pipeline_for(&*source, config.model.as_deref(), config.clahe)?;
+    let (pipeline, model) = pipeline_for(
+        &*source,
+        config.model.as_deref(),
+        config.clahe,
+        config.parallel_eyes,
+    )?;
     let gid = config
         .socket
         .group

@@ -6,6 +6,7 @@
 //! into a histogram. Frames with ground truth are scored as they pass, so a replay can say how
 //! far the estimates were from the truth.
 
+pub mod eyes;
 pub mod latency;
 pub mod score;
 pub mod state;
@@ -70,6 +71,9 @@ pub enum FrameError {
 pub struct Settings {
     /// CLAHE before Otsu: `None` follows the source (on for LED-lit recordings).
     pub clahe: ClaheChoice,
+    /// Process a stereo frame's second eye on a thread of its own, at the same time as the
+    /// first (halves the vision latency on a machine with a core to spare).
+    pub parallel_eyes: bool,
 }
 
 /// The vision and estimation path for one camera.
@@ -80,6 +84,8 @@ pub struct Pipeline {
     model: Model,
     contact: Option<usize>,
     procs: Vec<EyeProcessor>,
+    /// The second eye's processor on its own thread, with `parallel_eyes`.
+    eye1: Option<eyes::EyeWorker>,
     images: [Vec<u8>; 2],
     markers: Vec<EyeMarkers>,
     whole: Scratch,
@@ -163,9 +169,13 @@ impl Pipeline {
                 .collect(),
             ..LinkState::default()
         };
+        let mut procs = procs;
+        let eye1 = (settings.parallel_eyes && procs.len() == 2)
+            .then(|| eyes::EyeWorker::start(procs.pop().expect("two eyes"), eye_bytes, rings));
         let mut p = Self {
+            eye1,
             header: header.clone(),
-            markers: vec![EyeMarkers::with_capacity(rings, 2); procs.len()],
+            markers: vec![EyeMarkers::with_capacity(rings, 2); eyes],
             procs,
             calibration,
             geometry,
@@ -214,8 +224,22 @@ impl Pipeline {
             })?;
         let t_split = Instant::now();
         self.latency.record(Stage::Split, t_split - start);
-        for (e, p) in self.procs.iter_mut().enumerate().take(eyes) {
-            self.markers[e].copy_from(p.process(&self.images[e]));
+        match &mut self.eye1 {
+            Some(w) if eyes == 2 => {
+                // The worker takes this frame's second image (the buffers swap, nothing is
+                // copied) while this thread does the first.
+                if let Some(img) = w.image() {
+                    std::mem::swap(img, &mut self.images[1]);
+                }
+                let (p0, img0, m0) = (&mut self.procs[0], &self.images[0], &mut self.markers[0]);
+                let m1 = w.run(|| m0.copy_from(p0.process(img0)));
+                self.markers[1].copy_from(m1);
+            }
+            _ => {
+                for (e, p) in self.procs.iter_mut().enumerate().take(eyes) {
+                    self.markers[e].copy_from(p.process(&self.images[e]));
+                }
+            }
         }
         let t_vision = Instant::now();
         self.latency.record(Stage::Vision, t_vision - t_split);
