@@ -104,6 +104,8 @@ pub struct Server {
     counters: ServerCounters,
     e2e: Latency,
     usb: RefCell<(Option<Instant>, serde_json::Value)>,
+    /// With [`Server::run_until`]: states to serve in all; later ones are not sent.
+    limit: Option<u64>,
 }
 
 impl Client {
@@ -419,6 +421,7 @@ impl Server {
             counters: ServerCounters::default(),
             e2e: Latency::default(),
             usb: RefCell::new((None, serde_json::Value::Null)),
+            limit: None,
         })
     }
 
@@ -519,6 +522,9 @@ impl Server {
     }
 
     fn broadcast_state(&mut self, m: &StateMsg) {
+        if self.limit.is_some_and(|l| self.counters.states >= l) {
+            return;
+        }
         self.latest.clear();
         self.latest.extend_from_slice(&m.line);
         self.counters.states += 1;
@@ -604,6 +610,7 @@ impl Server {
         });
         let mut last_status = Instant::now();
         let mut limit_reached: Option<Instant> = None;
+        self.limit = limit;
         loop {
             if let Err(e) = self.poll.poll(&mut events, Some(tick)) {
                 if e.kind() != ErrorKind::Interrupted {
