@@ -625,10 +625,6 @@ impl Server {
                 }
             }
             while let Some(m) = engine.states.receive() {
-                if limit.is_some_and(|l| self.counters.states >= l) {
-                    engine.states.give_back(m);
-                    continue;
-                }
                 if let Some(t) = tee.as_mut() {
                     t.write_all(&m.line)?;
                 }
