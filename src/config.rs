@@ -367,7 +367,10 @@ fn value_text(v: &toml::Value) -> String {
 
 /// A live camera's calibration: from a recording made with it (which also gives the link's
 /// geometry) or from a JSON calibration file.
-fn load_calibration(
+///
+/// # Errors
+/// What is wrong with the file, as text.
+pub fn load_calibration(
     path: &Path,
 ) -> Result<
     (

@@ -26,6 +26,7 @@ struct Args {
 enum Command {
     Sim(cli::sim::SimArgs),
     Info(cli::info::InfoArgs),
+    Convert(cli::convert::ConvertArgs),
     Features(cli::features::FeaturesArgs),
     Train(cli::train::TrainArgs),
     Eval(cli::eval::EvalArgs),
@@ -49,6 +50,7 @@ fn main() -> ExitCode {
     let result = match args.command {
         Command::Sim(a) => cli::sim::run(a),
         Command::Info(a) => cli::info::run(a),
+        Command::Convert(a) => cli::convert::run(a),
         Command::Features(a) => cli::features::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),

@@ -319,11 +319,14 @@ pub enum DropReason {
     StartMissed,
     /// The caller gave the frame up ([`FrameAssembler::abandon`], e.g. on a stall).
     Abandoned,
+    /// A transfer of the frame arrived without all its data ([`FrameAssembler::push_partial`]:
+    /// a capture that cut the transfer short, or a transfer that failed).
+    Lost,
 }
 
 impl DropReason {
     /// Every reason, in the order of [`AssemblerStats`]' fields.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Error,
         Self::Short,
         Self::Long,
@@ -333,6 +336,7 @@ impl DropReason {
         Self::NoRoom,
         Self::StartMissed,
         Self::Abandoned,
+        Self::Lost,
     ];
 
     /// A short description, for counters and messages.
@@ -347,6 +351,7 @@ impl DropReason {
             Self::NoRoom => "frame buffer too small",
             Self::StartMissed => "started before the stream was joined",
             Self::Abandoned => "abandoned",
+            Self::Lost => "transfer data missing",
         }
     }
 
@@ -394,6 +399,8 @@ pub struct AssemblerStats {
     pub start_missed: u64,
     /// Frames dropped: abandoned by the caller.
     pub abandoned: u64,
+    /// Frames dropped: a transfer's data was missing.
+    pub lost: u64,
 }
 
 impl AssemblerStats {
@@ -409,6 +416,7 @@ impl AssemblerStats {
             DropReason::NoRoom => self.no_room,
             DropReason::StartMissed => self.start_missed,
             DropReason::Abandoned => self.abandoned,
+            DropReason::Lost => self.lost,
         }
     }
 
@@ -447,6 +455,7 @@ impl AssemblerStats {
             DropReason::NoRoom => &mut self.no_room,
             DropReason::StartMissed => &mut self.start_missed,
             DropReason::Abandoned => &mut self.abandoned,
+            DropReason::Lost => &mut self.lost,
         };
         *counter += 1;
     }
@@ -541,6 +550,8 @@ pub struct FrameAssembler {
     /// Whether a frame boundary has been seen since the start (or the last abandon): before
     /// that, a frame may have begun before we listened.
     joined: bool,
+    /// Data bytes of the last frame that ended, delivered or not.
+    last_len: usize,
 }
 
 impl FrameAssembler {
@@ -556,6 +567,7 @@ impl FrameAssembler {
             frame: Collecting::default(),
             payload: None,
             joined: false,
+            last_len: 0,
         })
     }
 
@@ -598,15 +610,36 @@ impl FrameAssembler {
         Ok(())
     }
 
+    /// Data bytes the last frame that ended had collected, whether it was delivered or
+    /// dropped (a dropped frame's bytes count only up to its first damage): what a reader of a
+    /// capture that does not say the frame size learns it from.
+    pub fn last_len(&self) -> usize {
+        self.last_len
+    }
+
     /// Takes one bulk transfer, writing frame data into `out` (the same buffer, or one with
     /// the same contents, from a frame's first transfer to its end; it should hold
     /// [`AssemblerConfig::frame_size`] bytes).
     pub fn push(&mut self, transfer: &[u8], out: &mut [u8]) -> Step {
+        self.push_partial(transfer, transfer.len(), out)
+    }
+
+    /// Takes a transfer of which only the first bytes are known: `captured` of its `len`
+    /// bytes (a usbmon capture with a small snap length, or a failed transfer). Payloads are
+    /// still cut by `len`, so the stream stays in step, but a frame that loses data is dropped
+    /// as [`DropReason::Lost`]. With all the bytes (`captured.len() >= len`) this is
+    /// [`FrameAssembler::push`].
+    pub fn push_partial(&mut self, captured: &[u8], len: usize, out: &mut [u8]) -> Step {
+        let captured = &captured[..captured.len().min(len)];
         let Some(mut payload) = self.payload else {
-            return self.start_payload(transfer, out);
+            return self.start_payload(captured, len, out);
         };
         self.stats.transfers += 1;
-        self.payload_bytes(&mut payload, transfer.len(), transfer, out)
+        if captured.len() < len {
+            self.frame.damage(DropReason::Lost);
+            payload.keep = false;
+        }
+        self.payload_bytes(&mut payload, len, captured, out)
     }
 
     /// Takes one bulk transfer into `out` and calls `on_end` with each frame that ended (the
@@ -638,9 +671,9 @@ impl FrameAssembler {
         debug_assert!(false, "a transfer was refused twice");
     }
 
-    /// A transfer that begins a payload.
-    fn start_payload(&mut self, transfer: &[u8], out: &mut [u8]) -> Step {
-        if transfer.is_empty() {
+    /// A transfer of `len` bytes, of which `transfer` are known, that begins a payload.
+    fn start_payload(&mut self, transfer: &[u8], len: usize, out: &mut [u8]) -> Step {
+        if len == 0 {
             // A zero-length transfer between payloads carries nothing (it ends a payload
             // that filled its last read exactly, which has already ended by size).
             self.stats.transfers += 1;
@@ -650,18 +683,23 @@ impl FrameAssembler {
             Ok(header) => header,
             Err(error) => {
                 self.stats.transfers += 1;
-                self.stats.bad_headers += 1;
-                self.stats.last_header_error = Some(error);
                 // The payload may have been this frame's or the next one's first: either way
                 // a frame has lost data, and which one cannot be known, so the frame being
-                // collected, or else the next, is marked.
-                self.frame.damage(DropReason::BadHeader);
+                // collected, or else the next, is marked. A header the capture cut off is
+                // lost data, not the device's fault.
+                if transfer.len() < len {
+                    self.frame.damage(DropReason::Lost);
+                } else {
+                    self.stats.bad_headers += 1;
+                    self.stats.last_header_error = Some(error);
+                    self.frame.damage(DropReason::BadHeader);
+                }
                 let mut payload = Payload {
                     size: 0,
                     eof: false,
                     keep: false,
                 };
-                return self.payload_bytes(&mut payload, transfer.len(), &[], out);
+                return self.payload_bytes(&mut payload, len, &[], out);
             }
         };
         if self.frame.fid.is_some_and(|fid| fid != header.fid()) {
@@ -685,12 +723,15 @@ impl FrameAssembler {
         if header.error() {
             frame.damage(DropReason::Error);
         }
+        if transfer.len() < len {
+            frame.damage(DropReason::Lost);
+        }
         let mut payload = Payload {
             size: 0,
             eof: header.eof(),
             keep: frame.damage.is_none(),
         };
-        self.payload_bytes(&mut payload, transfer.len(), &transfer[header.len()..], out)
+        self.payload_bytes(&mut payload, len, &transfer[header.len()..], out)
     }
 
     /// Accounts for a transfer of `transfer_len` bytes of `payload`, of which `data` is frame
@@ -742,6 +783,7 @@ impl FrameAssembler {
     fn finish_frame(&mut self, fid_toggle: bool) -> Option<Outcome> {
         let frame = std::mem::take(&mut self.frame);
         let joined = std::mem::replace(&mut self.joined, true);
+        self.last_len = frame.len;
         if frame.len == 0 && frame.damage.is_none() {
             return None;
         }
@@ -1197,6 +1239,83 @@ pub fn parse_vs_formats(bytes: &[u8]) -> Vec<FormatDescriptor> {
         }
     }
     formats
+}
+
+/// A camera's video interfaces as a whole configuration descriptor (`GET_DESCRIPTOR`
+/// of type 2, as a capture of the enumeration holds it) describes them.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct VideoConfiguration {
+    /// The VideoControl interface's header.
+    pub vc: Option<VcHeader>,
+    /// The VideoStreaming interface number.
+    pub vs_interface: Option<u8>,
+    /// Its uncompressed formats.
+    pub formats: Vec<FormatDescriptor>,
+    /// Its first bulk IN endpoint: address and `wMaxPacketSize`.
+    pub bulk_in: Option<(u8, u16)>,
+}
+
+/// Walks a whole configuration descriptor for the first VideoControl and VideoStreaming
+/// interfaces (class 14, subclasses 1 and 2); a malformed length ends the walk, keeping what
+/// came before it.
+pub fn parse_configuration(bytes: &[u8]) -> VideoConfiguration {
+    const INTERFACE: u8 = 4;
+    const ENDPOINT: u8 = 5;
+    let mut out = VideoConfiguration::default();
+    let (mut vc_bytes, mut vs_bytes) = (Vec::new(), Vec::new());
+    // Which interface the descriptors being walked belong to: 1 control, 2 streaming.
+    let mut current = 0u8;
+    let mut rest = bytes;
+    while let Some(&len) = rest.first() {
+        let len = usize::from(len);
+        if len < 2 || len > rest.len() {
+            break;
+        }
+        let (d, tail) = rest.split_at(len);
+        rest = tail;
+        match d[1] {
+            INTERFACE if d.len() >= 9 => {
+                current = match (d[5], d[6]) {
+                    (14, 1) if out.vc.is_none() && vc_bytes.is_empty() => 1,
+                    (14, 2) if out.vs_interface.is_none_or(|i| i == d[2]) => {
+                        out.vs_interface = Some(d[2]);
+                        2
+                    }
+                    _ => 0,
+                };
+            }
+            // Bulk (attributes 2) and IN (address bit 7); bits 11-12 of the packet size are
+            // high-bandwidth extras.
+            ENDPOINT
+                if d.len() >= 7
+                    && current == 2
+                    && out.bulk_in.is_none()
+                    && d[3] & 0x03 == 2
+                    && d[2] & 0x80 != 0 =>
+            {
+                out.bulk_in = Some((d[2], u16::from_le_bytes([d[4], d[5]]) & 0x7ff));
+            }
+            CS_INTERFACE if current == 1 => vc_bytes.extend_from_slice(d),
+            CS_INTERFACE if current == 2 => vs_bytes.extend_from_slice(d),
+            _ => {}
+        }
+    }
+    out.vc = parse_vc_header(&vc_bytes);
+    out.formats = parse_vs_formats(&vs_bytes);
+    out
+}
+
+impl VideoConfiguration {
+    /// The frame descriptor of `format_index` / `frame_index`, with its format.
+    pub fn frame(
+        &self,
+        format_index: u8,
+        frame_index: u8,
+    ) -> Option<(&FormatDescriptor, &FrameDescriptor)> {
+        let format = self.formats.iter().find(|f| f.index == format_index)?;
+        let frame = format.frames.iter().find(|f| f.index == frame_index)?;
+        Some((format, frame))
+    }
 }
 
 /// A chosen streaming mode: format, frame and interval.

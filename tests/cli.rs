@@ -178,7 +178,8 @@ fn info_on_a_file_that_is_not_a_recording_says_so_in_one_line() {
     assert!(!ok);
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(
-        stderr.contains("photo.png") && stderr.contains("not an MCAP file"),
+        stderr.contains("photo.png")
+            && stderr.contains("not an MCAP recording, a pcap or pcapng capture"),
         "{stderr}"
     );
 }
@@ -435,4 +436,73 @@ fn replay_prints_one_state_per_frame_and_a_summary_against_truth() {
     assert!(v["truth"]["rmse"].as_f64().unwrap() < 2e-3, "{v}");
     let (ok, _, err) = crate::util::run(&["replay", "/nonexistent.mcap"]);
     assert!(!ok && err.contains("/nonexistent.mcap"), "{err}");
+}
+
+/// The LinkStates of a replay, without the timing field and the source-specific ones.
+fn states_of(args: &[&str]) -> Vec<serde_json::Value> {
+    let (ok, stdout, stderr) = run(args);
+    assert!(ok, "{args:?}: {stderr}");
+    stdout
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("latency_us");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn a_usbmon_capture_replays_to_the_recordings_states_and_converts_back() {
+    let dir = tempdir();
+    let pcap = dir.path().join("bend.pcap");
+    let back = dir.path().join("back.mcap");
+    let (ok, _, stderr) = run(&[
+        "convert",
+        "recordings/stereo-bend.mcap",
+        "-o",
+        pcap.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    // The capture goes through the same source, ring and pipeline as the recording: the
+    // same states (the capture's host times are the recording's).
+    let want = states_of(&["replay", "recordings/stereo-bend.mcap"]);
+    let got = states_of(&["replay", pcap.to_str().unwrap()]);
+    assert_eq!(got.len(), 30);
+    assert_eq!(got, want);
+    let (ok, stdout, stderr) = run(&[
+        "convert",
+        pcap.to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["frames"], 30);
+    assert_eq!(v["missing"], 0);
+    assert_eq!(v["kind"], "usbmon capture (pcap)");
+    assert_eq!(v["problems"].as_array().unwrap().len(), 0);
+    // info reads all three and agrees on the frames.
+    for f in [pcap.to_str().unwrap(), back.to_str().unwrap()] {
+        let (ok, stdout, stderr) = run(&["info", f, "--json"]);
+        assert!(ok, "{stderr}");
+        let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(v["frames"], 30, "{f}");
+        assert_eq!(v["device"]["vid_pid"], "f182:0003", "{f}");
+    }
+    // Converting over the input is refused.
+    let (ok, _, stderr) = run(&[
+        "convert",
+        pcap.to_str().unwrap(),
+        "-o",
+        pcap.to_str().unwrap(),
+        "--to",
+        "usbmon",
+        "--force",
+    ]);
+    assert!(
+        !ok && stderr.contains("would overwrite the input"),
+        "{stderr}"
+    );
 }

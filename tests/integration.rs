@@ -38,5 +38,11 @@ mod daemon_faults;
 /// The daemon binary over its socket.
 mod daemon_socket;
 
+/// usbmon captures and V4L2 dumps: round trips and damage.
+mod capture_import;
+
+/// The usbmon files written, checked by Wireshark's tshark (ignored unless asked for).
+mod capture_tshark;
+
 /// Golden LinkState transcripts of the bundled recordings.
 mod golden;

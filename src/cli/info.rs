@@ -3,24 +3,33 @@
 use anyhow::{Context, bail};
 use clap::Args;
 use inflink::frame::{PixelLayout, split_stereo};
+use inflink::recording::import::FileKind;
 use inflink::recording::summary::summarize;
 use std::path::PathBuf;
 
-/// Describe a recording: device, calibration, frames, rate, channels, truth.
+/// Describe a recording, capture or dump: device, calibration, frames, rate, channels, truth.
 ///
 /// Reads the whole file once, so damage anywhere in it is reported (a file cut off by a crash
 /// is read up to its last complete message). With --png, writes one frame's eyes side by side
 /// so you can look at it; binned eyes are stretched back to their true aspect unless
 /// --no-stretch is given.
 ///
+/// Besides inflink's MCAP recordings it reads, told apart by their content: usbmon captures
+/// of the camera's USB traffic (pcap or pcapng, from tcpdump or Wireshark) and v4l2-ctl
+/// --stream-to / --stream-to-hdr dumps. For those it also says how the file was read (which
+/// device is the camera, where the frame size came from) and how many frames arrived damaged,
+/// and why.
+///
 /// Examples:
 ///   inflink info recordings/stereo-bend.mcap
 ///   inflink info recordings/stereo-bend.mcap --json | jq .frames
 ///   inflink info recordings/stereo-bend.mcap --frame 30 --png frame30.png
+///   inflink info camera.pcapng --device 3.7
+///   inflink info dump.raw --mode 640x240@115
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct InfoArgs {
-    /// The recording (MCAP).
+    /// The recording (MCAP), usbmon capture (pcap, pcapng) or v4l2-ctl dump.
     input: PathBuf,
     /// Print a JSON object instead of text.
     #[arg(long)]
@@ -37,11 +46,13 @@ pub struct InfoArgs {
     /// Replace the PNG if it exists.
     #[arg(long)]
     force: bool,
+    #[command(flatten)]
+    import: super::import::ImportArgs,
 }
 
 pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     let want = a.png.as_ref().map(|_| a.frame.unwrap_or(0));
-    let (header, summary, frame) = summarize(&a.input, want)?;
+    let (header, summary, frame) = summarize(&a.input, want, &a.import.options()?)?;
     if let Some(png) = &a.png {
         let k = want.unwrap_or(0);
         let Some(frame) = frame else {
@@ -102,6 +113,8 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     if a.json {
         let v = serde_json::json!({
             "file": a.input,
+            "kind": summary.kind,
+            "notes": summary.notes,
             "device": header.device,
             "calibration": header.calibration,
             "geometry": header.geometry,
@@ -123,6 +136,7 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     }
     let d = &header.device;
     outln!("{}", a.input.display());
+    outln!("  file         {}", summary.kind);
     outln!(
         "  device       {} ({}, {}x{} per eye, {} eye{}, {} fps nominal, {} bytes per frame)",
         d.vid_pid,
@@ -184,7 +198,9 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         summary.duration_s,
         summary.rate_fps
     );
-    outln!("  channels     {}", summary.topics.join(", "));
+    if !summary.topics.is_empty() {
+        outln!("  channels     {}", summary.topics.join(", "));
+    }
     outln!(
         "  truth        {}",
         if summary.truth > 0 {
@@ -204,7 +220,10 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
             .collect();
         outln!("  provenance   {}", p.join(" "));
     }
-    if !summary.complete {
+    for n in &summary.notes {
+        outln!("  read         {n}");
+    }
+    if !summary.complete && summary.kind == FileKind::Mcap.name() {
         outln!("  closed       no (no summary section: the writer did not finish)");
     }
     for p in &summary.problems {

@@ -10,9 +10,11 @@ macro_rules! outln {
 }
 
 pub mod bench;
+pub mod convert;
 pub mod draw;
 pub mod eval;
 pub mod features;
+pub mod import;
 pub mod info;
 pub mod plot;
 pub mod query;

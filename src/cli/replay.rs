@@ -29,14 +29,20 @@ use std::time::Instant;
 /// With --serve the states are served on a Unix socket instead (as `inflink serve` does),
 /// until Ctrl-C; talk to it with `inflink query --socket SOCKET`.
 ///
+/// Besides recordings it replays, told apart by their content, usbmon captures of the
+/// camera's USB traffic (pcap or pcapng) and v4l2-ctl --stream-to / --stream-to-hdr dumps:
+/// their frames go through the same path. A capture or dump carries no calibration: give
+/// one with --calibration (default: inflink's stereo calibration for 640x240 eyes).
+///
 /// Examples:
 ///   inflink replay recordings/stereo-multi.mcap
 ///   inflink replay recordings/stereo-contact.mcap | jq -c .contact
 ///   inflink replay recordings/stereo-bend.mcap --realtime --loop --serve /tmp/inflink.sock
+///   inflink replay camera.pcapng --device 3.7 --calibration arm.mcap
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct ReplayArgs {
-    /// The recording (MCAP).
+    /// The recording (MCAP), usbmon capture (pcap, pcapng) or v4l2-ctl dump.
     input: PathBuf,
     /// Pace frames by their recorded timestamps (and drop, as live, if the pipeline lags).
     #[arg(long)]
@@ -67,6 +73,8 @@ pub struct ReplayArgs {
     /// recording chunk's decompression; 8 with --realtime, as live).
     #[arg(long, value_parser = clap::value_parser!(u64).range(2..=256))]
     slots: Option<u64>,
+    #[command(flatten)]
+    import: super::import::ImportArgs,
 }
 
 /// Frame slots of a lossless replay: the reader decompresses a whole chunk (up to 64 frames)
@@ -84,7 +92,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         realtime: a.realtime,
         looping: a.looping,
     };
-    let source = ReplaySource::open(&a.input, options)?;
+    let source = ReplaySource::open_with(&a.input, options, &a.import.options()?)?;
     let (pipeline, model) = pipeline_for(&source, a.model.as_deref(), a.clahe, a.parallel_eyes)?;
     let slots = a
         .slots

@@ -38,6 +38,7 @@
 //! # Ok::<(), inflink::recording::RecordingError>(())
 //! ```
 
+pub mod import;
 mod reader;
 pub mod summary;
 pub mod truth;

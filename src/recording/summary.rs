@@ -1,6 +1,7 @@
 //! A recording's vital statistics, gathered in one pass: what `inflink info` shows.
 
-use super::{Item, ReadReport, RecordingError, RecordingHeader, RecordingReader};
+use super::import::{self, FrameFile, ImportOptions};
+use super::{Item, RecordingError, RecordingHeader};
 use crate::frame::RawFrame;
 use serde::Serialize;
 use std::path::Path;
@@ -30,17 +31,34 @@ pub struct Summary {
     pub complete: bool,
     /// Topics of every channel.
     pub topics: Vec<String>,
+    /// What kind of file it is ([`import::FileKind::name`]).
+    pub kind: String,
+    /// How a capture or dump was read (the device chosen, where the frame size came from).
+    pub notes: Vec<String>,
 }
 
-/// Reads the whole recording once; keeps frame number `keep` (0-based, file order) if asked.
+/// Reads the whole file (a recording, capture or dump) once; keeps frame number `keep`
+/// (0-based, file order) if asked.
 ///
 /// # Errors
 /// The reader's errors opening the file; damage inside it ends up in `problems`.
 pub fn summarize(
     path: &Path,
     keep: Option<u64>,
+    options: &ImportOptions,
 ) -> Result<(RecordingHeader, Summary, Option<RawFrame>), RecordingError> {
-    let mut reader = RecordingReader::open(path)?;
+    let mut file = import::open(path, options)?;
+    summarize_file(&mut *file, keep)
+}
+
+/// [`summarize`] for an open file.
+///
+/// # Errors
+/// The reader's errors; damage ends up in `problems`.
+pub fn summarize_file(
+    reader: &mut dyn FrameFile,
+    keep: Option<u64>,
+) -> Result<(RecordingHeader, Summary, Option<RawFrame>), RecordingError> {
     let header = reader.header();
     let (mut frames, mut truth, mut states) = (0u64, 0u64, 0u64);
     let mut seq: Option<(u64, u64)> = None;
@@ -62,7 +80,6 @@ pub fn summarize(
             Item::State(_) => states += 1,
         }
     }
-    let report: &ReadReport = reader.report();
     let duration_s = host.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     let rate_fps = if frames > 1 && duration_s > 0.0 {
         (frames - 1) as f64 / duration_s
@@ -79,9 +96,11 @@ pub fn summarize(
         host_range_ns: host,
         duration_s,
         rate_fps,
-        problems: report.problems(),
-        complete: report.complete,
-        topics: report.topics.clone(),
+        problems: reader.problems(),
+        complete: reader.complete(),
+        topics: reader.channels(),
+        kind: reader.kind().name().to_string(),
+        notes: reader.notes(),
     };
     Ok((header, summary, kept))
 }

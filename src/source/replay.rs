@@ -9,9 +9,14 @@
 //! The file is read on a thread of its own, a few frames ahead: the reader decompresses a
 //! whole chunk (up to 64 frames, tens of milliseconds) at a time, and without the read-ahead
 //! every chunk would hold up the frames behind it and then release them in a burst.
+//!
+//! Any file [`crate::recording::import::open`] reads is replayed the same way: recordings,
+//! usbmon captures of the camera and V4L2 dumps (what a dump lacks, such as the calibration,
+//! comes from [`ImportOptions`]).
 
 use super::{FrameSlot, Next, Source, SourceError, SourceInfo, sleep_until};
-use crate::recording::{Item, RecordingError, RecordingReader};
+use crate::recording::import::{self, FrameFile, ImportOptions};
+use crate::recording::{Item, RecordingError};
 use crossbeam_channel::{Receiver, bounded};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -67,8 +72,9 @@ pub struct ReplaySource {
 
 /// Reads `reader` (then, looping, the file again and again) into `tx`.
 fn read_ahead(
-    mut reader: RecordingReader,
+    mut reader: Box<dyn FrameFile>,
     path: PathBuf,
+    import: ImportOptions,
     looping: bool,
     tx: crossbeam_channel::Sender<Read>,
 ) {
@@ -87,11 +93,11 @@ fn read_ahead(
                 }
             }
         }
-        let problems = reader.report().problems();
+        let problems = reader.problems();
         if tx.send(Read::End(problems)).is_err() || !looping {
             return;
         }
-        reader = match RecordingReader::open(&path) {
+        reader = match import::open(&path, &import) {
             Ok(r) => r,
             Err(e) => {
                 let _ = tx.send(Read::Error(e));
@@ -102,12 +108,29 @@ fn read_ahead(
 }
 
 impl ReplaySource {
-    /// Opens `path` for replay.
+    /// Opens the recording `path` for replay (or a capture or dump, with default import
+    /// options).
     ///
     /// # Errors
-    /// [`SourceError::Recording`] if the file cannot be read as a recording.
+    /// [`SourceError::Recording`] if the file cannot be read.
     pub fn open(path: &Path, options: ReplayOptions) -> Result<Self, SourceError> {
-        let reader = RecordingReader::open(path)?;
+        Self::open_with(path, options, &ImportOptions::default())
+    }
+
+    /// Opens any file inflink reads frames from: a recording, a usbmon capture or a V4L2
+    /// dump, with what a capture or dump does not say taken from `import`.
+    ///
+    /// # Errors
+    /// [`SourceError::Recording`] if the file cannot be read.
+    pub fn open_with(
+        path: &Path,
+        options: ReplayOptions,
+        import: &ImportOptions,
+    ) -> Result<Self, SourceError> {
+        let reader = import::open(path, import)?;
+        for n in reader.notes() {
+            tracing::info!("{}: {n}", path.display());
+        }
         let info = SourceInfo {
             kind: "replay",
             path: path.display().to_string(),
@@ -116,9 +139,10 @@ impl ReplaySource {
         };
         let (tx, rx) = bounded(READ_AHEAD);
         let p = path.to_path_buf();
+        let import = import.clone();
         std::thread::Builder::new()
             .name("inflink-reader".into())
-            .spawn(move || read_ahead(reader, p, options.looping, tx))
+            .spawn(move || read_ahead(reader, p, import, options.looping, tx))
             .map_err(|e| SourceError::Open(format!("starting the reader thread: {e}")))?;
         Ok(Self {
             items: rx,

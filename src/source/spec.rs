@@ -165,7 +165,16 @@ impl SourceSpec {
     /// [`SourceError`] saying why it cannot be opened.
     pub fn open(&self, live: &LiveOptions) -> Result<Box<dyn Source>, SourceError> {
         match self {
-            Self::Replay { path, options } => Ok(Box::new(ReplaySource::open(path, *options)?)),
+            Self::Replay { path, options } => {
+                // A capture or dump carries no calibration: it gets the configured camera's,
+                // as a live camera does (a recording keeps its own).
+                let import = crate::recording::import::ImportOptions {
+                    calibration: Some(live.calibration.clone()),
+                    geometry: Some(live.geometry.clone()),
+                    ..Default::default()
+                };
+                Ok(Box::new(ReplaySource::open_with(path, *options, &import)?))
+            }
             Self::Sim { scenario, fps } => {
                 let config = SimConfig {
                     geometry: live.geometry.clone(),
