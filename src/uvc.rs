@@ -621,25 +621,32 @@ impl FrameAssembler {
     /// the same contents, from a frame's first transfer to its end; it should hold
     /// [`AssemblerConfig::frame_size`] bytes).
     pub fn push(&mut self, transfer: &[u8], out: &mut [u8]) -> Step {
-        self.push_partial(transfer, transfer.len(), out)
+        self.push_partial(transfer, transfer.len(), self.config.transfer_size, out)
     }
 
-    /// Takes a transfer of which only the first bytes are known: `captured` of its `len`
-    /// bytes (a usbmon capture with a small snap length, or a failed transfer). Payloads are
-    /// still cut by `len`, so the stream stays in step, but a frame that loses data is dropped
-    /// as [`DropReason::Lost`]. With all the bytes (`captured.len() >= len`) this is
+    /// Takes a transfer of `len` bytes that asked for `requested` (a capture records each
+    /// URB's own request; a live reader asks for [`AssemblerConfig::transfer_size`]), of
+    /// which only `captured` are known (a usbmon capture with a small snap length). Payloads
+    /// are still cut by `len`, so the stream stays in step, but a frame that loses data is
+    /// dropped as [`DropReason::Lost`]. With all the bytes and the configured request this is
     /// [`FrameAssembler::push`].
-    pub fn push_partial(&mut self, captured: &[u8], len: usize, out: &mut [u8]) -> Step {
+    pub fn push_partial(
+        &mut self,
+        captured: &[u8],
+        len: usize,
+        requested: usize,
+        out: &mut [u8],
+    ) -> Step {
         let captured = &captured[..captured.len().min(len)];
         let Some(mut payload) = self.payload else {
-            return self.start_payload(captured, len, out);
+            return self.start_payload(captured, len, requested, out);
         };
         self.stats.transfers += 1;
         if captured.len() < len {
             self.frame.damage(DropReason::Lost);
             payload.keep = false;
         }
-        self.payload_bytes(&mut payload, len, captured, out)
+        self.payload_bytes(&mut payload, len, requested, captured, out)
     }
 
     /// Takes one bulk transfer into `out` and calls `on_end` with each frame that ended (the
@@ -651,17 +658,40 @@ impl FrameAssembler {
         out: &mut [u8],
         mut on_end: impl FnMut(Outcome, &[u8]),
     ) {
+        let requested = self.config.transfer_size;
+        self.feed_partial(transfer, transfer.len(), requested, out, |o, bytes, _| {
+            let bytes = if matches!(o, Outcome::Frame(_)) {
+                bytes
+            } else {
+                &[]
+            };
+            on_end(o, bytes);
+        });
+    }
+
+    /// [`FrameAssembler::feed`] for [`FrameAssembler::push_partial`]'s transfers; `on_end`
+    /// also learns whether the frame ended with this transfer (`true`) or before it (the
+    /// transfer began the next frame), and for a dropped frame gets the bytes it had collected
+    /// ([`FrameAssembler::last_len`] of them).
+    pub fn feed_partial(
+        &mut self,
+        captured: &[u8],
+        len: usize,
+        requested: usize,
+        out: &mut [u8],
+        mut on_end: impl FnMut(Outcome, &[u8], bool),
+    ) {
         // A transfer is refused at most once: after a frame ends, the next push starts a new
         // frame, which has no FID to toggle against.
         for _ in 0..2 {
-            match self.push(transfer, out) {
+            match self.push_partial(captured, len, requested, out) {
                 Step::Taken => return,
                 Step::Ended { outcome, taken } => {
                     let bytes = match outcome {
                         Outcome::Frame(meta) => out.get(..meta.len).unwrap_or(&[]),
-                        Outcome::Dropped(_) => &[],
+                        Outcome::Dropped(_) => out.get(..self.last_len).unwrap_or(&[]),
                     };
-                    on_end(outcome, bytes);
+                    on_end(outcome, bytes, taken);
                     if taken {
                         return;
                     }
@@ -671,8 +701,15 @@ impl FrameAssembler {
         debug_assert!(false, "a transfer was refused twice");
     }
 
-    /// A transfer of `len` bytes, of which `transfer` are known, that begins a payload.
-    fn start_payload(&mut self, transfer: &[u8], len: usize, out: &mut [u8]) -> Step {
+    /// A transfer of `len` bytes (of `requested`), of which `transfer` are known, that begins
+    /// a payload.
+    fn start_payload(
+        &mut self,
+        transfer: &[u8],
+        len: usize,
+        requested: usize,
+        out: &mut [u8],
+    ) -> Step {
         if len == 0 {
             // A zero-length transfer between payloads carries nothing (it ends a payload
             // that filled its last read exactly, which has already ended by size).
@@ -686,8 +723,14 @@ impl FrameAssembler {
                 // The payload may have been this frame's or the next one's first: either way
                 // a frame has lost data, and which one cannot be known, so the frame being
                 // collected, or else the next, is marked. A header the capture cut off is
-                // lost data, not the device's fault.
-                if transfer.len() < len {
+                // lost data, not the device's fault; one invalid in any case is bad.
+                let cut_could_cause = matches!(
+                    error,
+                    HeaderError::Empty
+                        | HeaderError::BeyondPayload { .. }
+                        | HeaderError::FlagsMismatch { .. }
+                );
+                if transfer.len() < len && cut_could_cause {
                     self.frame.damage(DropReason::Lost);
                 } else {
                     self.stats.bad_headers += 1;
@@ -699,7 +742,7 @@ impl FrameAssembler {
                     eof: false,
                     keep: false,
                 };
-                return self.payload_bytes(&mut payload, len, &[], out);
+                return self.payload_bytes(&mut payload, len, requested, &[], out);
             }
         };
         if self.frame.fid.is_some_and(|fid| fid != header.fid()) {
@@ -731,15 +774,16 @@ impl FrameAssembler {
             eof: header.eof(),
             keep: frame.damage.is_none(),
         };
-        self.payload_bytes(&mut payload, len, &transfer[header.len()..], out)
+        self.payload_bytes(&mut payload, len, requested, &transfer[header.len()..], out)
     }
 
-    /// Accounts for a transfer of `transfer_len` bytes of `payload`, of which `data` is frame
-    /// data, and ends the payload (and maybe the frame) when it is complete.
+    /// Accounts for a transfer of `transfer_len` bytes (of `requested`) of `payload`, of which
+    /// `data` is frame data, and ends the payload (and maybe the frame) when it is complete.
     fn payload_bytes(
         &mut self,
         payload: &mut Payload,
         transfer_len: usize,
+        requested: usize,
         data: &[u8],
         out: &mut [u8],
     ) -> Step {
@@ -762,8 +806,7 @@ impl FrameAssembler {
                 payload.keep = false;
             }
         }
-        let ended =
-            transfer_len < self.config.transfer_size || payload.size >= self.config.max_payload;
+        let ended = transfer_len < requested || payload.size >= self.config.max_payload;
         if !ended {
             self.payload = Some(*payload);
             return Step::Taken;
@@ -1950,6 +1993,82 @@ mod tests {
         }
         d.extend([6, 0x24, 0x0d, 1, 1, 4]);
         d
+    }
+
+    #[test]
+    fn a_transfer_cut_short_loses_its_frame_but_keeps_the_stream_in_step() {
+        let frames: Vec<Vec<u8>> = (0..3).map(|k| frame_bytes(40, k)).collect();
+        let mut asm = small(40);
+        let mut out = vec![0u8; 40];
+        let mut got = Vec::new();
+        for (k, f) in frames.iter().enumerate() {
+            for (i, t) in camera_transfers(f, &cut(k % 2 == 1)).iter().enumerate() {
+                // Frame 1's second transfer: only 3 of its bytes captured.
+                let captured = if k == 1 && i == 1 { &t[..3] } else { &t[..] };
+                asm.feed_partial(captured, t.len(), 16, &mut out, |o, bytes, _| {
+                    got.push((o, bytes.to_vec()));
+                });
+            }
+        }
+        let delivered: Vec<&Vec<u8>> = got
+            .iter()
+            .filter(|(o, _)| matches!(o, Outcome::Frame(_)))
+            .map(|(_, b)| b)
+            .collect();
+        assert_eq!(delivered, vec![&frames[0], &frames[2]]);
+        assert_eq!(asm.stats().dropped(DropReason::Lost), 1);
+        // The dropped frame's collected bytes stop where its data went missing.
+        let (_, lost_bytes) = got
+            .iter()
+            .find(|(o, _)| !matches!(o, Outcome::Frame(_)))
+            .unwrap();
+        assert_eq!(lost_bytes.as_slice(), &frames[1][..lost_bytes.len()]);
+        assert_eq!(asm.last_len(), 40, "the last frame was whole");
+    }
+
+    #[test]
+    fn a_header_invalid_in_its_captured_bytes_is_still_a_bad_header() {
+        let mut asm = small(40);
+        let mut out = vec![0u8; 40];
+        joined(&mut asm, false);
+        // bHeaderLength 0 cannot be the capture's doing.
+        asm.push_partial(&[0, 0x80, 1], 16, 16, &mut out);
+        assert_eq!(asm.stats().bad_headers, 1);
+        // A header longer than the captured bytes can be.
+        let mut asm = small(40);
+        joined(&mut asm, false);
+        asm.push_partial(&[12, 0x8c], 16, 16, &mut out);
+        assert_eq!(asm.stats().bad_headers, 0);
+    }
+
+    #[test]
+    fn a_whole_configuration_descriptor_gives_both_interfaces() {
+        // Configuration, interface 0 (video control) with its header, an endpoint, then
+        // interface 1 (video streaming) with the LM-010's formats and its bulk endpoint.
+        let mut d = vec![9, 2, 0, 0, 2, 1, 0, 0x80, 250];
+        d.extend([9, 4, 0, 0, 1, 14, 1, 0, 0]);
+        d.extend([13, 0x24, 0x01, 0x00, 0x01, 13, 0, 0xe8, 0x03, 0, 0, 1, 1]);
+        d.extend([7, 5, 0x82, 3, 64, 0, 8]);
+        d.extend([9, 4, 1, 0, 1, 14, 2, 0, 0]);
+        d.extend(lm010_vs_descriptors());
+        d.extend([7, 5, 0x83, 2, 0x00, 0x02, 0]);
+        let c = parse_configuration(&d);
+        assert_eq!(
+            c.vc,
+            Some(VcHeader {
+                bcd_uvc: 0x0100,
+                clock_hz: 1000
+            })
+        );
+        assert_eq!(c.vs_interface, Some(1));
+        assert_eq!(c.bulk_in, Some((0x83, 512)));
+        let (_, frame) = c.frame(1, 2).expect("format 1 frame 2");
+        assert_eq!((frame.width, frame.height), (640, 240));
+        // Cut anywhere, the walk keeps what came before the cut and never panics.
+        for n in 0..d.len() {
+            let part = parse_configuration(&d[..n]);
+            assert!(part.formats.iter().all(|f| f.frames.len() <= 6));
+        }
     }
 
     #[test]

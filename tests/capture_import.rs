@@ -29,7 +29,8 @@ pub fn recording_frames(path: &str) -> Vec<RawFrame> {
 
 fn capture_of(path: &str, options: &CameraCaptureOptions) -> Vec<u8> {
     let mut r = RecordingReader::open(path).unwrap();
-    let (bytes, report) = write_camera_capture(&mut r, Vec::new(), options).unwrap();
+    let (bytes, report) =
+        write_camera_capture(&mut r, std::path::Path::new(path), Vec::new(), options).unwrap();
     assert_eq!(report.frames, 30);
     bytes
 }
@@ -99,6 +100,7 @@ fn every_usbmon_layout_and_a_fine_clock_give_the_frames_back() {
                 linktype,
                 big_endian,
                 nanos,
+                ..PcapOptions::default()
             },
             clock_hz: 1_000_000_000,
             ..CameraCaptureOptions::default()
@@ -199,7 +201,13 @@ impl Cam {
         let mut t = 1_700_000_000_000_000_000;
         if enumerate {
             t = w
-                .enumerate((0xf182, 0x0003), (W, H, 100_000), FRAME as u32, t)
+                .enumerate(
+                    (0xf182, 0x0003),
+                    (W, H, 100_000),
+                    FRAME as u32,
+                    t,
+                    1_000_000,
+                )
                 .unwrap();
         }
         w.start(t).unwrap();
@@ -411,7 +419,6 @@ fn a_truncated_capture_keeps_every_frame_before_the_cut() {
         for (i, &(seq, k)) in frames.iter().enumerate() {
             assert_eq!((seq, k), (i as u64, i), "cut at {cut}");
         }
-        assert!(frames.len() <= 5);
         if cut < whole.len() - 1 || frames.len() < 5 {
             assert!(
                 problems.contains("cut off inside the record")
@@ -539,8 +546,104 @@ fn a_capture_without_descriptors_needs_and_takes_a_mode() {
 }
 
 #[test]
+fn a_small_snap_length_is_named_and_its_frames_dropped() {
+    // tcpdump -s 80: 64 header bytes and 16 of data kept of every record; usbmon's own
+    // data_len still says how much there was.
+    let mut options = small_options(cam_address());
+    options.pcap.snaplen = 80;
+    let mut cam = Cam::with(&options, true);
+    for _ in 0..3 {
+        cam.frame();
+    }
+    let bytes = cam.bytes();
+    let e = open_err(bytes.clone(), &ImportOptions::default());
+    assert!(
+        e.contains("no whole frame") && e.contains("small snap length"),
+        "{e}"
+    );
+    let given = ImportOptions {
+        mode: Some("32x8".parse().unwrap()),
+        ..ImportOptions::default()
+    };
+    let mut file = open_bytes("snapped.pcap", bytes, &given);
+    assert!(frames_of(&mut *file).is_empty());
+    let problems = file.problems().join("\n");
+    assert!(
+        problems.contains("holds only part of") && problems.contains("transfer data missing"),
+        "{problems}"
+    );
+}
+
+#[test]
+fn stopping_the_stream_cancels_urbs_quietly() {
+    let mut cam = Cam::new(cam_address());
+    cam.frame();
+    cam.frame();
+    // Streaming stops mid-frame: uvcvideo kills its URBs, which complete with -ENOENT.
+    cam.frame_with(|t| {
+        t.truncate(3);
+        for _ in 0..5 {
+            t.push((Vec::new(), 0, -2));
+        }
+    });
+    let mut file = open_bytes("stopped.pcap", cam.bytes(), &ImportOptions::default());
+    assert_eq!(frames_of(&mut *file).len(), 2);
+    assert!(file.problems().is_empty(), "{:?}", file.problems());
+    let notes = file.notes().join("\n");
+    assert!(
+        notes.contains("5 transfers were cancelled by the host"),
+        "{notes}"
+    );
+}
+
+#[test]
+fn a_second_session_with_other_payload_and_urb_sizes_is_read_by_its_own() {
+    let mut cam = Cam::new(cam_address());
+    cam.frame();
+    cam.frame();
+    // The stream restarts with 100-byte payloads read in 64-byte URBs. A frame's last
+    // payload is then 48 bytes: short for its own URB's 64, not for the first session's 32
+    // (and the first session's last, 54 bytes, comes as 32 + 22: a full 32 that is short for
+    // 64). Only each URB's own length cuts both sessions right.
+    {
+        let o = cam.w.options_mut();
+        o.max_payload = 100;
+        o.transfer_size = 64;
+    }
+    cam.t += 10_000_000;
+    cam.t = cam
+        .w
+        .enumerate(
+            (0xf182, 0x0003),
+            (W, H, 100_000),
+            FRAME as u32,
+            cam.t,
+            1_000_000,
+        )
+        .unwrap();
+    cam.w.start(cam.t).unwrap();
+    cam.frame();
+    cam.frame();
+    let (frames, problems, notes) = read_small(cam.bytes(), &ImportOptions::default());
+    assert_eq!(
+        frames,
+        vec![(0, 0), (1, 1), (2, 2), (3, 3)],
+        "{problems}\n{notes}"
+    );
+    assert!(problems.is_empty(), "{problems}");
+    assert!(
+        notes.contains("renegotiated 1 times without changing the frame size"),
+        "{notes}"
+    );
+    assert!(
+        notes.contains("payloads: 64 bytes at most"),
+        "the first commit sets up: {notes}"
+    );
+}
+
+#[test]
 fn a_usbmon_writer_event_carries_what_was_given() {
-    // The raw events as written (tshark checks the same files in tests/tshark.rs).
+    // The raw event as written (tshark checks such files in tests/capture_tshark.rs).
     let data = [1u8, 2, 3];
     let mut w = UsbmonWriter::new(
         Vec::new(),
@@ -548,6 +651,7 @@ fn a_usbmon_writer_event_carries_what_was_given() {
             linktype: LINKTYPE_USB_LINUX,
             big_endian: false,
             nanos: false,
+            ..PcapOptions::default()
         },
     )
     .unwrap();
@@ -565,9 +669,39 @@ fn a_usbmon_writer_event_carries_what_was_given() {
     })
     .unwrap();
     let bytes = w.finish().unwrap();
-    // 24-byte file header, 16-byte record header, 48-byte usbmon header, 3 data bytes.
+    // 24-byte file header, 16-byte record header, 48-byte usbmon header, 3 data bytes, at
+    // libpcap's offsets (pcap/pcap.h, pcap/usb.h).
     assert_eq!(bytes.len(), 24 + 16 + 48 + 3);
-    assert_eq!(&bytes[20..24], &189u32.to_le_bytes());
+    let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
+    assert_eq!(u32_at(0), 0xa1b2_c3d4, "microsecond magic");
+    assert_eq!(u32_at(20), 189, "link type");
+    assert_eq!((u32_at(24), u32_at(28)), (0, 5), "5 us");
+    assert_eq!(
+        (u32_at(32), u32_at(36)),
+        (51, 51),
+        "captured and original lengths"
+    );
+    let h = &bytes[40..];
+    assert_eq!(u64::from_le_bytes(h[..8].try_into().unwrap()), 1, "URB id");
+    assert_eq!(
+        &h[8..12],
+        &[b'S', 1, 0x81, 2],
+        "event, type, endpoint, device"
+    );
+    assert_eq!(u16::from_le_bytes([h[12], h[13]]), 1, "bus");
+    assert_eq!((h[14], h[15]), (b'-', 0), "no setup; data present");
+    assert_eq!(i32::from_le_bytes(h[28..32].try_into().unwrap()), -115);
+    assert_eq!(
+        u32::from_le_bytes(h[32..36].try_into().unwrap()),
+        8,
+        "URB length"
+    );
+    assert_eq!(
+        u32::from_le_bytes(h[36..40].try_into().unwrap()),
+        3,
+        "data length"
+    );
+    assert_eq!(&h[48..], &data);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! The tests that run tshark are ignored by default (`cargo test` needs no system package);
 //! CI installs the `tshark` Debian package and runs them with `--ignored`. The committed
 //! pcapng fixtures in tests/fixtures/capture/ (made by `editcap` and `mergecap`; regenerate
-//! with `INFLINK_REGEN_CAPTURES=1 cargo test --test integration capture_fixtures -- --ignored`)
+//! with `INFLINK_REGEN_CAPTURES=1 cargo test --test integration regenerate_capture_fixtures -- --ignored`)
 //! are read by an ordinary test.
 
 use crate::capture_import::{Cam, cam_address, read_small};
@@ -217,6 +217,7 @@ fn tshark_dissects_every_written_layout_as_the_events_given() {
                 linktype,
                 big_endian,
                 nanos,
+                ..PcapOptions::default()
             },
             &events,
         );
@@ -276,8 +277,13 @@ fn tshark_sees_the_camera_in_a_capture_of_a_recording() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bend.pcap");
     let mut r = RecordingReader::open("recordings/stereo-bend.mcap").unwrap();
-    let (bytes, report) =
-        write_camera_capture(&mut r, Vec::new(), &CameraCaptureOptions::default()).unwrap();
+    let (bytes, report) = write_camera_capture(
+        &mut r,
+        Path::new("stereo-bend"),
+        Vec::new(),
+        &CameraCaptureOptions::default(),
+    )
+    .unwrap();
     std::fs::write(&path, bytes).unwrap();
     // Every frame's bulk transfers, on 3.7's IN endpoint 0x83.
     let bulk = tshark_fields(
@@ -380,7 +386,7 @@ pub fn ethernet_pcap() -> Vec<u8> {
 
 #[test]
 #[ignore = "writes tests/fixtures/capture with Wireshark's editcap and mergecap; run with INFLINK_REGEN_CAPTURES=1"]
-fn capture_fixtures() {
+fn regenerate_capture_fixtures() {
     if std::env::var_os("INFLINK_REGEN_CAPTURES").is_none() {
         return;
     }

@@ -154,7 +154,7 @@ pub fn run(a: ConvertArgs) -> anyhow::Result<()> {
         states: 0,
         seq_range: None,
         missing: 0,
-        notes: file.notes(),
+        notes: Vec::new(),
         problems: Vec::new(),
     };
     let bar = super::counter("converting", "frames");
@@ -166,6 +166,7 @@ pub fn run(a: ConvertArgs) -> anyhow::Result<()> {
                     linktype: a.usbmon.linktype,
                     big_endian: a.usbmon.big_endian,
                     nanos: !a.usbmon.usec,
+                    ..PcapOptions::default()
                 },
                 address: a.usbmon.address,
                 clock_hz: a.usbmon.clock_hz,
@@ -178,13 +179,15 @@ pub fn run(a: ConvertArgs) -> anyhow::Result<()> {
                 summary: &mut summary,
                 bar: &bar,
             };
-            let (w, _) = write_camera_capture(&mut counted, w, &options)?;
+            let (w, _) = write_camera_capture(&mut counted, &a.input, w, &options)?;
             w.into_inner()
                 .map_err(|e| e.into_error())
                 .context("flushing the capture")?;
         }
     }
     bar.finish_and_clear();
+    // Reading adds notes (frames begun before the capture, traffic ignored).
+    summary.notes = file.notes();
     summary.problems = file.problems();
     out.commit()?;
     if a.json {
@@ -228,9 +231,9 @@ impl Summary {
             self.seq_range
                 .map_or((seq, seq), |(lo, hi)| (lo.min(seq), hi.max(seq))),
         );
-        self.missing = self
-            .seq_range
-            .map_or(0, |(lo, hi)| (hi - lo + 1).saturating_sub(self.frames));
+        self.missing = self.seq_range.map_or(0, |(lo, hi)| {
+            (hi - lo).saturating_add(1).saturating_sub(self.frames)
+        });
     }
 }
 

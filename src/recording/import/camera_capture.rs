@@ -194,8 +194,8 @@ impl<W: Write> CameraWriter<W> {
         self.next_tag
     }
 
-    /// A control transfer at time `t`: the submission (with `out` data) and, 120 us later,
-    /// its completion (with `back` data).
+    /// A control transfer: the submission at `t` (with `out` data) and its completion at
+    /// `done` (with `back` data).
     ///
     /// # Errors
     /// The write's error.
@@ -204,7 +204,7 @@ impl<W: Write> CameraWriter<W> {
         setup: [u8; 8],
         out: &[u8],
         back: &[u8],
-        t: u64,
+        (t, done): (u64, u64),
     ) -> std::io::Result<()> {
         let id = self.tag();
         let length = u16::from_le_bytes([setup[6], setup[7]]);
@@ -222,26 +222,27 @@ impl<W: Write> CameraWriter<W> {
             data,
             ts_ns,
         };
+        let asked = u32::from(length);
         self.w.write(&ev(
             EventKind::Submit,
             Some(setup),
             EINPROGRESS,
-            u32::from(length),
+            asked,
             out,
             t,
         ))?;
-        let done = if device_to_host {
+        let moved = if device_to_host {
             back.len()
         } else {
             out.len()
         } as u32;
         self.w
-            .write(&ev(EventKind::Complete, None, 0, done, back, t + 120_000))
+            .write(&ev(EventKind::Complete, None, 0, moved, back, done))
     }
 
     /// The enumeration and negotiation of a camera of `vid:pid` streaming `width x height`
-    /// at `interval` (100 ns units) in `frame_bytes`-byte frames, from time `t`; the time
-    /// after it.
+    /// at `interval` (100 ns units) in `frame_bytes`-byte frames: seven control transfers
+    /// `step` ns apart from time `t`; the time after them.
     ///
     /// # Errors
     /// The write's error.
@@ -251,7 +252,9 @@ impl<W: Write> CameraWriter<W> {
         (width, height, interval): (u16, u16, u32),
         frame_bytes: u32,
         mut t: u64,
+        step: u64,
     ) -> std::io::Result<u64> {
+        let at = |t: u64| (t, t + step / 8);
         let config = lm010_configuration(self.options.clock_hz, Some((width, height, interval)));
         let frame_index = uvc::parse_configuration(&config)
             .formats
@@ -263,15 +266,15 @@ impl<W: Write> CameraWriter<W> {
             })
             .map_or(1, |fr| fr.index);
         let dev = device_descriptor(vid, pid);
-        self.control(setup(0x80, 6, 0x0100, 0, 18), &[], &dev, t)?;
-        t += 1_000_000;
-        self.control(setup(0x80, 6, 0x0200, 0, 9), &[], &config[..9], t)?;
-        t += 1_000_000;
+        self.control(setup(0x80, 6, 0x0100, 0, 18), &[], &dev, at(t))?;
+        t += step;
+        self.control(setup(0x80, 6, 0x0200, 0, 9), &[], &config[..9], at(t))?;
+        t += step;
         let len = config.len() as u16;
-        self.control(setup(0x80, 6, 0x0200, 0, len), &[], &config, t)?;
-        t += 1_000_000;
-        self.control(setup(0x00, 9, 1, 0, 0), &[], &[], t)?;
-        t += 1_000_000;
+        self.control(setup(0x80, 6, 0x0200, 0, len), &[], &config, at(t))?;
+        t += step;
+        self.control(setup(0x00, 9, 1, 0, 0), &[], &[], at(t))?;
+        t += step;
         let control = StreamingControl {
             hint: 1,
             format_index: 1,
@@ -284,21 +287,13 @@ impl<W: Write> CameraWriter<W> {
         let mut block = [0u8; 26];
         control.write(&mut block);
         for value in [request::VS_PROBE, request::VS_COMMIT] {
-            self.control(
-                setup(request::TYPE_SET, request::SET_CUR, value, 1, 26),
-                &block,
-                &[],
-                t,
-            )?;
-            t += 1_000_000;
+            let set = setup(request::TYPE_SET, request::SET_CUR, value, 1, 26);
+            self.control(set, &block, &[], at(t))?;
+            t += step;
             if value == request::VS_PROBE {
-                self.control(
-                    setup(request::TYPE_GET, request::GET_CUR, value, 1, 26),
-                    &[],
-                    &block,
-                    t,
-                )?;
-                t += 1_000_000;
+                let get = setup(request::TYPE_GET, request::GET_CUR, value, 1, 26);
+                self.control(get, &[], &block, at(t))?;
+                t += step;
             }
         }
         Ok(t)
@@ -379,6 +374,12 @@ impl<W: Write> CameraWriter<W> {
         uvc::camera_transfers(frame, &cut)
     }
 
+    /// The options, to change between streaming sessions (call
+    /// [`CameraWriter::enumerate`] and [`CameraWriter::start`] again after).
+    pub fn options_mut(&mut self) -> &mut CameraCaptureOptions {
+        &mut self.options
+    }
+
     /// Events written.
     pub fn events(&self) -> u64 {
         self.w.events()
@@ -428,13 +429,15 @@ pub fn setup(request_type: u8, request: u8, value: u16, index: u16, length: u16)
     s
 }
 
-/// Writes the frames of `file` (a stereo recording of two bytes per pixel pair) as a usbmon
-/// capture of an LM-010 (a `2936` device for row-interleaved recordings) sending them.
+/// Writes the frames of `file` (a stereo recording of two bytes per pixel pair, named `name`
+/// in errors) as a usbmon capture of an LM-010 (a `2936` device for row-interleaved
+/// recordings) sending them.
 ///
 /// # Errors
 /// [`RecordingError`] for a recording that is not stereo, reading errors, or writing errors.
 pub fn write_camera_capture<W: Write>(
     file: &mut dyn FrameFile,
+    name: &std::path::Path,
     out: W,
     options: &CameraCaptureOptions,
 ) -> Result<(W, CameraCaptureReport), RecordingError> {
@@ -445,7 +448,7 @@ pub fn write_camera_capture<W: Write>(
         PixelLayout::Rows => (0x2936, 0x1202),
         other => {
             return Err(RecordingError::BadMetadata {
-                path: Default::default(),
+                path: name.to_path_buf(),
                 problem: format!(
                     "only stereo recordings (y8i or rows) can be written as the camera's USB traffic; this one is {other}"
                 ),
@@ -467,10 +470,13 @@ pub fn write_camera_capture<W: Write>(
         let last = match last_t {
             Some(t) => t,
             None => {
-                // Enumeration and negotiation in the 50 ms before the first frame.
-                let mut t = frame.host_ns.saturating_sub(50_000_000);
+                // Enumeration and negotiation in the 50 ms before the first frame, or in what
+                // there is of them after time 0, so that times never run backwards.
+                let room = frame.host_ns.min(50_000_000);
+                let mut t = frame.host_ns - room;
                 if options.enumeration {
-                    t = cam.enumerate(id, mode, d.frame_bytes() as u32, t)?;
+                    let step = (room / 16).min(1_000_000);
+                    t = cam.enumerate(id, mode, d.frame_bytes() as u32, t, step)?;
                 }
                 cam.start(t)?;
                 t

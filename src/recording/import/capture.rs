@@ -7,7 +7,7 @@
 //! a record cut off by the end of the file, or a block that does not parse, stops the packets
 //! there and is kept as [`PacketReader::damage`], so everything before it is still used.
 
-use pcap_parser::traits::PcapReaderIterator;
+use pcap_parser::traits::{PcapNGPacketBlock, PcapReaderIterator};
 use pcap_parser::{Block, PcapBlockOwned, PcapError};
 use std::io::Read;
 
@@ -46,10 +46,8 @@ pub struct Packet<'a> {
     pub big_endian: bool,
     /// Capture time, nanoseconds since the Unix epoch.
     pub ts_ns: u64,
-    /// The bytes captured.
+    /// The bytes captured (fewer than were sent when the capture's snap length cut them).
     pub data: &'a [u8],
-    /// The packet's length on the wire (more than `data` when the capture cut it).
-    pub orig_len: u32,
     /// Index of the packet in the file, from 0.
     pub index: u64,
 }
@@ -83,10 +81,17 @@ pub struct PacketReader {
     inner: Box<dyn PcapReaderIterator + Send>,
     format: CaptureFormat,
     meta: Meta,
+    /// The reader's buffer size.
+    capacity: usize,
     packets: u64,
+    /// The last packet's link type, byte order and time (its bytes are `meta.data`).
+    last: Option<(i32, bool, u64)>,
     damage: Option<String>,
     done: bool,
 }
+
+/// Interfaces a pcapng section may describe before the file is taken for damaged.
+const MAX_INTERFACES: usize = 4096;
 
 /// What the blocks before a packet said about it, and its bytes.
 #[derive(Debug, Default)]
@@ -98,8 +103,10 @@ struct Meta {
     interfaces: Vec<Interface>,
     /// The last packet's bytes.
     data: Vec<u8>,
-    /// A packet of an interface the file does not describe.
-    unknown_interface: Option<String>,
+    /// Packets of interfaces the file does not describe (skipped).
+    unknown_interface: u64,
+    /// Why the blocks cannot be read on (set by [`Meta::absorb`]).
+    damage: Option<String>,
 }
 
 impl std::fmt::Debug for PacketReader {
@@ -140,7 +147,9 @@ impl PacketReader {
             inner,
             format,
             meta: Meta::default(),
+            capacity: BUFFER,
             packets: 0,
+            last: None,
             damage: None,
             done: false,
         })
@@ -151,16 +160,26 @@ impl PacketReader {
         self.format
     }
 
-    /// Packets read so far.
-    pub fn packets(&self) -> u64 {
-        self.packets
+    /// The packet [`PacketReader::next_packet`] last gave, again.
+    pub fn current(&self) -> Option<Packet<'_>> {
+        let (linktype, big_endian, ts_ns) = self.last?;
+        Some(Packet {
+            linktype,
+            big_endian,
+            ts_ns,
+            data: &self.meta.data,
+            index: self.packets.saturating_sub(1),
+        })
     }
 
     /// What stopped the reading before the end of the file, if anything.
     pub fn damage(&self) -> Option<&str> {
-        self.damage
-            .as_deref()
-            .or(self.meta.unknown_interface.as_deref())
+        self.damage.as_deref()
+    }
+
+    /// Packets skipped because they name an interface the file does not describe.
+    pub fn unknown_interface_packets(&self) -> u64 {
+        self.meta.unknown_interface
     }
 
     /// The next packet; `None` at the end of the file or at damage ([`PacketReader::damage`]
@@ -174,6 +193,10 @@ impl PacketReader {
                 return Ok(None);
             }
             let offset = at(&*self.inner);
+            if let Some(why) = self.bad_block_length(offset) {
+                self.stop(why);
+                continue;
+            }
             let (used, packet) = match self.inner.next() {
                 Ok((used, block)) => (used, self.meta.absorb(block, offset)),
                 Err(PcapError::Eof) => {
@@ -187,13 +210,14 @@ impl PacketReader {
                     continue;
                 }
                 Err(PcapError::BufferTooSmall) => {
-                    let size = self.inner.data().len().saturating_mul(2).max(BUFFER);
+                    let size = self.capacity.saturating_mul(2);
                     if size > MAX_RECORD + BUFFER || !self.inner.grow(size) {
                         self.stop(format!(
                             "the record at byte {offset} claims more than {} MiB",
                             MAX_RECORD >> 20
                         ));
                     } else {
+                        self.capacity = size;
                         self.inner.refill().map_err(|_| {
                             std::io::Error::other("the capture file could not be read")
                         })?;
@@ -216,17 +240,14 @@ impl PacketReader {
                 }
             };
             self.inner.consume(used);
-            if let Some((linktype, big_endian, ts_ns, orig_len)) = packet {
-                let index = self.packets;
+            if let Some(why) = self.meta.damage.take() {
+                self.stop(why);
+                continue;
+            }
+            if packet.is_some() {
                 self.packets += 1;
-                return Ok(Some(Packet {
-                    linktype,
-                    big_endian,
-                    ts_ns,
-                    data: &self.meta.data,
-                    orig_len,
-                    index,
-                }));
+                self.last = packet;
+                return Ok(self.current());
             }
         }
     }
@@ -235,16 +256,36 @@ impl PacketReader {
         self.damage = Some(why);
         self.done = true;
     }
+
+    /// A pcapng block whose length field is impossible (under the 12 bytes of its own framing,
+    /// or not a multiple of 4): refused here, before pcap-parser's block parsers, some of
+    /// which subtract from it unchecked.
+    fn bad_block_length(&self, offset: usize) -> Option<String> {
+        if self.format != CaptureFormat::PcapNg {
+            return None;
+        }
+        let d = self.inner.data();
+        let head: [u8; 8] = d.get(..8)?.try_into().ok()?;
+        // The section header's own byte order comes from its byte-order magic; pcap-parser
+        // checks it.
+        if head[..4] == [0x0a, 0x0d, 0x0d, 0x0a] {
+            return None;
+        }
+        let len = [head[4], head[5], head[6], head[7]];
+        let len = if self.meta.section_big_endian {
+            u32::from_be_bytes(len)
+        } else {
+            u32::from_le_bytes(len)
+        };
+        (len < 12 || len % 4 != 0)
+            .then(|| format!("the block at byte {offset} has an impossible length of {len} bytes"))
+    }
 }
 
 impl Meta {
     /// Takes in a block: interface and section bookkeeping, or a packet (whose bytes are
-    /// copied to `self.data`, returning its link type, byte order, time and length).
-    fn absorb(
-        &mut self,
-        block: PcapBlockOwned<'_>,
-        offset: usize,
-    ) -> Option<(i32, bool, u64, u32)> {
+    /// copied to `self.data`, returning its link type, byte order and time).
+    fn absorb(&mut self, block: PcapBlockOwned<'_>, offset: usize) -> Option<(i32, bool, u64)> {
         match block {
             PcapBlockOwned::LegacyHeader(h) => {
                 self.legacy = (h.network.0, h.is_nanosecond_precision(), h.is_bigendian());
@@ -256,7 +297,7 @@ impl Meta {
                 let ts = u64::from(b.ts_sec) * 1_000_000_000 + frac;
                 self.data.clear();
                 self.data.extend_from_slice(b.data);
-                Some((linktype, big_endian, ts, b.origlen))
+                Some((linktype, big_endian, ts))
             }
             PcapBlockOwned::NG(Block::SectionHeader(shb)) => {
                 self.section_big_endian = shb.big_endian();
@@ -264,19 +305,29 @@ impl Meta {
                 None
             }
             PcapBlockOwned::NG(Block::InterfaceDescription(idb)) => {
+                if self.interfaces.len() >= MAX_INTERFACES {
+                    self.damage = Some(format!(
+                        "the section describes more than {MAX_INTERFACES} interfaces (at byte {offset})"
+                    ));
+                    return None;
+                }
+                let Some(resolution) = ts_resolution(idb.if_tsresol) else {
+                    self.damage = Some(format!(
+                        "the interface at byte {offset} has a timestamp resolution (if_tsresol 0x{:02x}) finer than nanoseconds can hold",
+                        idb.if_tsresol
+                    ));
+                    return None;
+                };
                 self.interfaces.push(Interface {
                     linktype: idb.linktype.0,
-                    resolution: idb.ts_resolution().unwrap_or(1_000_000),
+                    resolution,
                     offset_s: idb.ts_offset(),
                 });
                 None
             }
             PcapBlockOwned::NG(Block::EnhancedPacket(epb)) => {
                 let Some(iface) = self.interfaces.get(epb.if_id as usize).copied() else {
-                    self.unknown_interface.get_or_insert(format!(
-                        "the packet at byte {offset} names interface {}, which the file does not describe",
-                        epb.if_id
-                    ));
+                    self.unknown_interface += 1;
                     return None;
                 };
                 let units = (u64::from(epb.ts_high) << 32) | u64::from(epb.ts_low);
@@ -284,18 +335,34 @@ impl Meta {
                 let ns = (ns as i128 + i128::from(iface.offset_s) * 1_000_000_000)
                     .clamp(0, i128::from(u64::MAX)) as u64;
                 self.data.clear();
-                self.data.extend_from_slice(epb.data);
-                Some((iface.linktype, self.section_big_endian, ns, epb.origlen))
+                // Without the padding to 4 bytes that `data` has.
+                self.data.extend_from_slice(epb.packet_data());
+                Some((iface.linktype, self.section_big_endian, ns))
             }
             PcapBlockOwned::NG(Block::SimplePacket(spb)) => {
                 // Simple packets belong to interface 0 and carry no time.
-                let iface = self.interfaces.first().copied()?;
+                let Some(iface) = self.interfaces.first().copied() else {
+                    self.unknown_interface += 1;
+                    return None;
+                };
                 self.data.clear();
-                self.data.extend_from_slice(spb.data);
-                Some((iface.linktype, self.section_big_endian, 0, spb.origlen))
+                self.data.extend_from_slice(spb.packet_data());
+                Some((iface.linktype, self.section_big_endian, 0))
             }
             PcapBlockOwned::NG(_) => None,
         }
+    }
+}
+
+/// Timestamp units per second of a pcapng `if_tsresol` (bit 7 clear: 10^-n s; set:
+/// 2^-n s; absent: 6, microseconds); `None` when finer than a nanosecond-capable `u64` of
+/// units per second can say.
+fn ts_resolution(if_tsresol: u8) -> Option<u64> {
+    let n = u32::from(if_tsresol & 0x7f);
+    if if_tsresol & 0x80 == 0 {
+        10u64.checked_pow(n)
+    } else {
+        1u64.checked_shl(n).filter(|_| n < 64)
     }
 }
 

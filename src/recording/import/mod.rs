@@ -199,9 +199,7 @@ const fn rigel(width: u32, height: u32, fps: f64) -> KnownMode {
 /// The known mode of `bytes` per frame, preferring `layout`'s when given (the LM-010's
 /// first).
 pub fn mode_of_size(bytes: usize, layout: Option<PixelLayout>) -> Option<KnownMode> {
-    let fits = |m: &&KnownMode| m.frame_bytes() == bytes;
-    let preferred = layout.and_then(|l| KNOWN_MODES.iter().filter(fits).find(|m| m.layout == l));
-    preferred.or_else(|| KNOWN_MODES.iter().find(fits)).copied()
+    find_mode(|m| m.frame_bytes() == bytes, layout)
 }
 
 /// The known mode of `width x height`, preferring `layout`'s.
@@ -210,9 +208,17 @@ pub fn mode_of_dimensions(
     height: u32,
     layout: Option<PixelLayout>,
 ) -> Option<KnownMode> {
-    let fits = |m: &&KnownMode| (m.width, m.height) == (width, height);
-    let preferred = layout.and_then(|l| KNOWN_MODES.iter().filter(fits).find(|m| m.layout == l));
-    preferred.or_else(|| KNOWN_MODES.iter().find(fits)).copied()
+    find_mode(|m| (m.width, m.height) == (width, height), layout)
+}
+
+/// The first known mode that `fits`, one of `layout` when there is one.
+fn find_mode(fits: impl Fn(&KnownMode) -> bool, layout: Option<PixelLayout>) -> Option<KnownMode> {
+    let mut fitting = KNOWN_MODES.iter().filter(|m| fits(m));
+    let first = fitting.clone().next();
+    layout
+        .and_then(|l| fitting.find(|m| m.layout == l))
+        .or(first)
+        .copied()
 }
 
 /// The layout of a camera with USB vendor id `vid` (Leap's `f182` byte-interleaves, the

@@ -243,7 +243,13 @@ pub struct PcapOptions {
     pub big_endian: bool,
     /// Nanosecond timestamps (pcap magic `a1b23c4d`) rather than microseconds.
     pub nanos: bool,
+    /// Bytes of each record kept, as `tcpdump -s`: longer records are cut (their original
+    /// length stays in the record header, and usbmon's own `data_len` stays too).
+    pub snaplen: u32,
 }
+
+/// tcpdump's default snap length.
+pub const DEFAULT_SNAPLEN: u32 = 262_144;
 
 impl Default for PcapOptions {
     /// What `tcpdump -i usbmonN` on a little-endian PC writes, but with nanosecond times so
@@ -253,6 +259,7 @@ impl Default for PcapOptions {
             linktype: LINKTYPE_USB_LINUX_MMAPPED,
             big_endian: false,
             nanos: true,
+            snaplen: DEFAULT_SNAPLEN,
         }
     }
 }
@@ -315,7 +322,7 @@ impl<W: Write> UsbmonWriter<W> {
         put_u16(&mut h, 4, be);
         put_u32(&mut h, 0, be); // thiszone
         put_u32(&mut h, 0, be); // sigfigs
-        put_u32(&mut h, 262_144, be); // snaplen, tcpdump's default
+        put_u32(&mut h, options.snaplen, be);
         put_u32(&mut h, options.linktype as u32, be);
         out.write_all(&h)?;
         Ok(Self {
@@ -375,12 +382,13 @@ impl<W: Write> UsbmonWriter<W> {
         } else {
             (e.ts_ns % 1_000_000_000) / 1000
         };
+        let kept = r.len().min(self.options.snaplen as usize);
         put_u32(&mut rec, secs as u32, be);
         put_u32(&mut rec, frac as u32, be);
-        put_u32(&mut rec, r.len() as u32, be);
+        put_u32(&mut rec, kept as u32, be);
         put_u32(&mut rec, r.len() as u32, be);
         self.out.write_all(&rec)?;
-        self.out.write_all(r)?;
+        self.out.write_all(&r[..kept])?;
         self.events += 1;
         Ok(())
     }
@@ -437,6 +445,7 @@ mod tests {
                         linktype,
                         big_endian,
                         nanos,
+                        ..PcapOptions::default()
                     };
                     let mut w = UsbmonWriter::new(Vec::new(), options).unwrap();
                     w.write(&event(&data)).unwrap();

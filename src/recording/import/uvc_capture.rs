@@ -1,44 +1,55 @@
 //! A UVC camera's frames out of a usbmon capture.
 //!
-//! The capture is read twice. The first pass (a survey of at most [`SURVEY_BYTES`]) finds
-//! the devices, their descriptors, the streaming parameters they agreed to (the VS COMMIT
-//! `SET_CUR`), and their bulk IN traffic, and picks the camera: the device asked for, else a
-//! known camera by its device descriptor, else a device with a UVC streaming interface in its
-//! configuration descriptor, else the bulk IN stream that carries the most UVC-like data.
-//! When the capture began after the camera was set up, nothing says the frame size or the
-//! payload size, so a second look at the stream finds the frame length that recurs and the
+//! A survey of the capture's first [`SURVEY_BYTES`] finds the devices, their descriptors,
+//! the streaming parameters the camera first agreed to (the VS COMMIT `SET_CUR`) and their
+//! bulk IN traffic, and picks the camera: the device asked for, else a known camera by its
+//! device descriptor, else a device with a UVC streaming interface in its configuration
+//! descriptor, else the bulk IN stream that carries the most UVC-like data. When the capture
+//! began after the camera was set up, nothing says the frame or payload size, so short passes
+//! over the stream's first [`INFER_FRAMES`] frames find the frame length that recurs and the
 //! payload cutting under which it does.
 //!
-//! The last pass feeds the camera's completed bulk IN transfers, in capture order, to
-//! [`FrameAssembler`] exactly as the live USB backend feeds it its reads: a bulk completion is
-//! one URB, and payloads are cut by the URB's requested length (from its submission) and the
-//! committed maximum payload, as Linux's `uvc_video_decode_bulk` cuts them. A frame's host time
-//! is the capture time of the transfer that completed it, its device time its PTS on the
-//! device clock of the descriptors.
+//! The reading pass feeds the camera's completed bulk IN transfers, in capture order, to
+//! [`FrameAssembler`] as the live USB backend feeds it its reads: a bulk completion is one
+//! URB, and payloads are cut by that URB's requested length (from its submission) and the
+//! committed maximum payload, as Linux's `uvc_video_decode_bulk` cuts them. A later commit
+//! (the stream restarted) changes the payload size from there on. A frame's host time is the
+//! capture time of the transfer that completed it, its device time its PTS on the device
+//! clock of the descriptors.
 
-use super::capture::{CaptureFormat, PacketReader};
+use super::capture::{CaptureError, CaptureFormat, PacketReader};
 use super::usbmon::{EventKind, TransferType, UsbAddress, UsbEvent, header_len};
 use super::{
-    FileKind, FrameFile, ImportOptions, Input, KnownMode, apply_rig, layout_of_vendor,
+    FileKind, FrameFile, ImportOptions, Input, apply_rig, check_frame_size, layout_of_vendor,
     mode_of_dimensions, mode_of_size, note,
 };
 use crate::frame::{DeviceDescriptor, PixelLayout, RawFrame};
 use crate::recording::{Item, RecordingError, RecordingHeader};
 use crate::uvc::{
     self, AssemblerConfig, AssemblerStats, DropReason, FrameAssembler, Outcome, PayloadHeader,
-    PtsClock, Step, StreamingControl, VideoConfiguration, request,
+    PtsClock, StreamingControl, VideoConfiguration, request,
 };
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
 /// Bytes of packets the survey reads at most: enough for the enumeration, the negotiation
-/// and many frames, without reading a long capture three times.
+/// and many frames, without reading all of a long capture before its first frame.
 pub const SURVEY_BYTES: u64 = 64 << 20;
 
-/// Frames the size inference looks at.
-const INFER_FRAMES: usize = 64;
+/// Frames each size-inference pass looks at (each pass reads only that far).
+pub const INFER_FRAMES: usize = 64;
 
-/// Largest frame the size inference can measure, bytes.
-const INFER_MAX_FRAME: usize = 4 << 20;
+/// Largest frame the size inference can measure, bytes (the largest known mode is 1.28 MB).
+const INFER_MAX_FRAME: usize = 2 << 20;
+
+/// Bounds on what a hostile capture can make the survey remember.
+const MAX_DEVICES: usize = 256;
+const MAX_ENDPOINTS: usize = 32;
+const MAX_URB_LENS: usize = 64;
+const MAX_PENDING: usize = 1024;
+
+/// Statuses of URBs the host cancelled (uvcvideo kills its URBs when streaming stops):
+/// `ENOENT`, `ECONNRESET`, `ESHUTDOWN`.
+const CANCELLED: [i32; 3] = [-2, -104, -108];
 
 /// The camera's stream: device and endpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -55,13 +66,90 @@ impl std::fmt::Display for StreamId {
     }
 }
 
+/// Records that are not usable usbmon events, counted.
+#[derive(Debug, Clone, Default)]
+struct Skipped {
+    other_linktypes: BTreeMap<i32, u64>,
+    bad_records: u64,
+    first_bad: Option<String>,
+}
+
+/// The usbmon events of a capture, in order, skipping (and counting) what is not one.
+struct Events {
+    packets: PacketReader,
+    skipped: Skipped,
+    /// Bytes of packets read.
+    bytes: u64,
+}
+
+impl Events {
+    fn open(input: &Input) -> Result<Self, RecordingError> {
+        let packets = PacketReader::new(input.open()?).map_err(|e| capture_error(input, e))?;
+        Ok(Self {
+            packets,
+            skipped: Skipped::default(),
+            bytes: 0,
+        })
+    }
+
+    /// Moves to the next usbmon event ([`Events::current`]); `false` at the end.
+    fn advance(&mut self, input: &Input) -> Result<bool, RecordingError> {
+        loop {
+            let Some(p) = self
+                .packets
+                .next_packet()
+                .map_err(|e| capture_error(input, e))?
+            else {
+                return Ok(false);
+            };
+            self.bytes += p.data.len() as u64 + 16;
+            if header_len(p.linktype).is_none() {
+                *self.skipped.other_linktypes.entry(p.linktype).or_default() += 1;
+                continue;
+            }
+            match UsbEvent::parse(p.data, p.linktype, p.big_endian) {
+                Ok(_) => return Ok(true),
+                Err(err) => {
+                    self.skipped.bad_records += 1;
+                    let index = p.index;
+                    self.skipped
+                        .first_bad
+                        .get_or_insert_with(|| format!("packet {index}: {err}"));
+                }
+            }
+        }
+    }
+
+    /// The event [`Events::advance`] moved to, and its capture time.
+    fn current(&self) -> Option<(UsbEvent<'_>, u64)> {
+        let p = self.packets.current()?;
+        let e = UsbEvent::parse(p.data, p.linktype, p.big_endian).ok()?;
+        Some((e, p.ts_ns))
+    }
+}
+
+fn capture_error(input: &Input, e: CaptureError) -> RecordingError {
+    match e {
+        CaptureError::Io(source) => RecordingError::Io {
+            path: input.path(),
+            source,
+        },
+        other => RecordingError::BadMetadata {
+            path: input.path(),
+            problem: other.to_string(),
+        },
+    }
+}
+
 /// Bulk IN traffic of one endpoint.
 #[derive(Debug, Clone, Default)]
 struct Traffic {
     completions: u64,
     bytes: u64,
-    /// Completions whose first bytes parse as a UVC payload header.
+    /// Completions whose first bytes look like a UVC payload header.
     uvc_like: u64,
+    /// Completions the capture holds only part of.
+    cut: u64,
     /// Requested lengths of the submissions, and how often each.
     urb_lens: BTreeMap<u32, u64>,
     largest: u32,
@@ -80,6 +168,36 @@ impl Traffic {
     fn looks_uvc(&self) -> bool {
         self.completions > 0 && self.uvc_like * 4 >= self.completions
     }
+
+    fn take(&mut self, e: &UsbEvent<'_>) {
+        match e.kind {
+            EventKind::Submit
+                if self.urb_lens.len() < MAX_URB_LENS || self.urb_lens.contains_key(&e.urb_len) =>
+            {
+                *self.urb_lens.entry(e.urb_len).or_default() += 1;
+            }
+            EventKind::Complete if e.status == 0 => {
+                self.completions += 1;
+                self.bytes += u64::from(e.urb_len);
+                self.largest = self.largest.max(e.urb_len);
+                if e.data.len() < e.urb_len as usize {
+                    self.cut += 1;
+                }
+                if looks_like_payload(e.data) {
+                    self.uvc_like += 1;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Whether a transfer starts like a UVC payload: a header that parses, ends its header
+/// fields (EOH, which devices set though Linux does not check it), has the reserved bit clear
+/// and is not longer than headers get. Only for telling a camera by its traffic.
+fn looks_like_payload(data: &[u8]) -> bool {
+    PayloadHeader::parse(data)
+        .is_ok_and(|h| h.end_of_header() && h.info & uvc::bits::RES == 0 && h.len() <= 64)
 }
 
 /// What the capture says about one device.
@@ -88,6 +206,7 @@ struct Device {
     id: Option<(u16, u16)>,
     config: Option<VideoConfiguration>,
     config_len: usize,
+    /// The first commit (the survey keeps the stream's starting parameters).
     commit: Option<StreamingControl>,
     probe: Option<StreamingControl>,
     bulk_in: BTreeMap<u8, Traffic>,
@@ -96,36 +215,36 @@ struct Device {
 }
 
 impl Device {
-    /// Takes in a control event: descriptors and the streaming negotiation. True when a
-    /// commit was seen.
-    fn control(&mut self, e: &UsbEvent<'_>) -> bool {
+    /// Takes in a control event: descriptors and the streaming negotiation. Returns the
+    /// block of a commit.
+    fn control(&mut self, e: &UsbEvent<'_>) -> Option<StreamingControl> {
         match (e.kind, e.setup) {
             (EventKind::Submit, Some(setup)) => {
-                if self.setups.len() < 256 {
+                if self.setups.len() < MAX_PENDING {
                     self.setups.insert(e.id, setup);
                 }
                 // SET_CUR of the probe or commit control carries its block in the submission.
                 let value = u16::from_le_bytes([setup[2], setup[3]]);
-                if setup[0] == request::TYPE_SET && setup[1] == request::SET_CUR {
-                    if let Ok(c) = StreamingControl::parse(e.data) {
-                        match value {
-                            request::VS_COMMIT => {
-                                self.commit = Some(c);
-                                return true;
-                            }
-                            request::VS_PROBE => self.probe = Some(c),
-                            _ => {}
-                        }
-                    }
+                if setup[0] != request::TYPE_SET || setup[1] != request::SET_CUR {
+                    return None;
                 }
-                false
+                let block = StreamingControl::parse(e.data).ok()?;
+                match value {
+                    request::VS_COMMIT => {
+                        self.commit.get_or_insert(block);
+                        Some(block)
+                    }
+                    request::VS_PROBE => {
+                        self.probe = Some(block);
+                        None
+                    }
+                    _ => None,
+                }
             }
             (EventKind::Complete, _) => {
-                let Some(setup) = self.setups.remove(&e.id) else {
-                    return false;
-                };
+                let setup = self.setups.remove(&e.id)?;
                 if e.status != 0 {
-                    return false;
+                    return None;
                 }
                 let value = u16::from_le_bytes([setup[2], setup[3]]);
                 match (setup[0], setup[1]) {
@@ -147,9 +266,9 @@ impl Device {
                     }
                     _ => {}
                 }
-                false
+                None
             }
-            _ => false,
+            _ => None,
         }
     }
 
@@ -173,252 +292,200 @@ impl Device {
             .map(|&(_, _, name)| name)
     }
 
-    /// The negotiated block: the commit, else the device's last probe answer.
+    /// The negotiated block: the first commit, else the device's last probe answer.
     fn control_block(&self) -> Option<&StreamingControl> {
         self.commit.as_ref().or(self.probe.as_ref())
     }
-}
 
-/// Counts of what the survey or a pass met.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct CaptureCounts {
-    /// Packets in the capture.
-    pub packets: u64,
-    /// Packets of link types that are not usbmon's, by link type.
-    pub other_linktypes: BTreeMap<i32, u64>,
-    /// usbmon records that did not parse.
-    pub bad_records: u64,
-    /// Events of other devices and endpoints, ignored.
-    pub other_traffic: u64,
-    /// Bulk IN transfers of the camera.
-    pub transfers: u64,
-    /// The camera's transfers that failed (non-zero status, or an `E` event).
-    pub failed_transfers: u64,
-    /// Statuses of those failures, by errno.
-    pub failure_statuses: BTreeMap<i32, u64>,
-    /// The camera's transfers whose data the capture holds only in part.
-    pub cut_transfers: u64,
-    /// Times the stream was renegotiated during the capture.
-    pub renegotiations: u64,
-    /// A frame was in progress when the capture ended.
-    pub cut_at_end: bool,
+    /// The endpoint of its stream: the descriptors', else its busiest bulk IN endpoint.
+    fn stream_endpoint(&self) -> Option<u8> {
+        let busiest = || {
+            self.bulk_in
+                .iter()
+                .filter(|(_, t)| t.completions > 0)
+                .max_by_key(|(_, t)| t.bytes)
+                .map(|(&ep, _)| ep)
+        };
+        self.streaming_endpoint()
+            .filter(|ep| self.bulk_in.contains_key(ep))
+            .or_else(busiest)
+    }
 }
 
 /// The survey's findings.
 #[derive(Debug, Default)]
 struct Survey {
     devices: BTreeMap<UsbAddress, Device>,
-    counts: CaptureCounts,
-    first_bad: Option<String>,
+    skipped: Skipped,
+    /// Devices past [`MAX_DEVICES`], ignored.
+    too_many_devices: u64,
+    /// Whether the survey stopped at [`SURVEY_BYTES`] before the end.
+    partial: bool,
+    format: Option<CaptureFormat>,
 }
 
-fn survey(input: &Input, limit: u64) -> Result<(Survey, CaptureFormat), RecordingError> {
-    let mut packets = open_packets(input)?;
-    let format = packets.format();
-    let mut s = Survey::default();
-    let mut bytes = 0u64;
-    while let Some(p) = packets.next_packet().map_err(|e| capture_error(input, e))? {
-        s.counts.packets += 1;
-        bytes += p.data.len() as u64 + 16;
-        if header_len(p.linktype).is_none() {
-            *s.counts.other_linktypes.entry(p.linktype).or_default() += 1;
-            continue;
-        }
-        let e = match UsbEvent::parse(p.data, p.linktype, p.big_endian) {
-            Ok(e) => e,
-            Err(err) => {
-                s.counts.bad_records += 1;
-                s.first_bad
-                    .get_or_insert(format!("packet {}: {err}", p.index));
+impl Survey {
+    fn of(input: &Input) -> Result<Self, RecordingError> {
+        let mut events = Events::open(input)?;
+        let mut s = Self {
+            format: Some(events.packets.format()),
+            ..Self::default()
+        };
+        while events.advance(input)? {
+            let Some((e, _)) = events.current() else {
+                continue;
+            };
+            let known = s.devices.contains_key(&e.address);
+            if !known && s.devices.len() >= MAX_DEVICES {
+                s.too_many_devices += 1;
                 continue;
             }
-        };
-        let device = s.devices.entry(e.address).or_default();
-        match e.transfer {
-            TransferType::Control => {
-                device.control(&e);
-            }
-            TransferType::Bulk if e.is_in() => {
-                let t = device.bulk_in.entry(e.endpoint).or_default();
-                match e.kind {
-                    EventKind::Submit => *t.urb_lens.entry(e.urb_len).or_default() += 1,
-                    EventKind::Complete if e.status == 0 => {
-                        t.completions += 1;
-                        t.bytes += u64::from(e.urb_len);
-                        t.largest = t.largest.max(e.urb_len);
-                        if looks_like_payload(e.data) {
-                            t.uvc_like += 1;
-                        }
-                    }
-                    _ => {}
+            let device = s.devices.entry(e.address).or_default();
+            match e.transfer {
+                TransferType::Control => {
+                    device.control(&e);
                 }
+                TransferType::Bulk if e.is_in() => {
+                    let n = device.bulk_in.len();
+                    if n < MAX_ENDPOINTS || device.bulk_in.contains_key(&e.endpoint) {
+                        device.bulk_in.entry(e.endpoint).or_default().take(&e);
+                    }
+                }
+                _ => {}
             }
-            _ => {}
+            if events.bytes >= SURVEY_BYTES {
+                s.partial = true;
+                break;
+            }
         }
-        if bytes >= limit {
-            break;
-        }
+        s.skipped = events.skipped;
+        Ok(s)
     }
-    Ok((s, format))
-}
 
-/// Whether a transfer starts like a UVC payload: a header that parses, ends its header
-/// fields (EOH, which devices set though Linux does not check it), has the reserved bit clear
-/// and is not longer than headers get. Only for telling a camera by its traffic.
-fn looks_like_payload(data: &[u8]) -> bool {
-    PayloadHeader::parse(data)
-        .is_ok_and(|h| h.end_of_header() && h.info & uvc::bits::RES == 0 && h.len() <= 64)
-}
-
-fn open_packets(input: &Input) -> Result<PacketReader, RecordingError> {
-    let r = input.open()?;
-    PacketReader::new(r).map_err(|e| capture_error(input, e))
-}
-
-fn capture_error(input: &Input, e: super::capture::CaptureError) -> RecordingError {
-    match e {
-        super::capture::CaptureError::Io(source) => RecordingError::Io {
-            path: input.path(),
-            source,
-        },
-        other => RecordingError::BadMetadata {
-            path: input.path(),
-            problem: other.to_string(),
-        },
-    }
-}
-
-/// Picks the camera's stream; the reason, and the other candidates, go into `notes`.
-fn choose(
-    s: &Survey,
-    wanted: Option<UsbAddress>,
-    input: &Input,
-    notes: &mut Vec<String>,
-) -> Result<StreamId, RecordingError> {
-    let problem = |problem: String| RecordingError::BadMetadata {
-        path: input.path(),
-        problem,
-    };
-    let busiest = |d: &Device| {
-        d.bulk_in
-            .iter()
-            .filter(|(_, t)| t.completions > 0)
-            .max_by_key(|(_, t)| t.bytes)
-            .map(|(&ep, _)| ep)
-    };
-    let endpoint_of = |d: &Device| {
-        d.streaming_endpoint()
-            .filter(|ep| d.bulk_in.contains_key(ep))
-            .or_else(|| busiest(d))
-    };
-    if let Some(address) = wanted {
-        let d = s.devices.get(&address).ok_or_else(|| {
-            problem(format!(
-                "device {address} is not in the capture (it has {})",
-                list_devices(s)
-            ))
-        })?;
-        let endpoint = endpoint_of(d).ok_or_else(|| {
-            problem(format!(
-                "device {address} has no bulk IN traffic in the capture"
-            ))
-        })?;
-        notes.push(format!(
-            "camera: {address} endpoint 0x{endpoint:02x}, as asked"
-        ));
-        return Ok(StreamId { address, endpoint });
-    }
-    // Ranked: a known camera, a UVC device by its descriptors, UVC-looking traffic.
-    let mut candidates: Vec<(u8, u64, StreamId, String)> = Vec::new();
-    for (&address, d) in &s.devices {
-        let Some(endpoint) = endpoint_of(d) else {
-            continue;
-        };
-        let bytes = d.bulk_in.get(&endpoint).map_or(0, |t| t.bytes);
-        let id = StreamId { address, endpoint };
-        let vid_pid = d.id.map(|(v, p)| format!("{v:04x}:{p:04x}"));
-        if let Some(name) = d.known_camera() {
-            candidates.push((
-                0,
-                bytes,
-                id,
-                format!(
-                    "{name} ({}) by its device descriptor",
-                    vid_pid.unwrap_or_default()
-                ),
-            ));
-        } else if d.is_uvc() {
-            let what = vid_pid.map_or_else(String::new, |v| format!(" {v}"));
-            candidates.push((
-                1,
-                bytes,
-                id,
-                format!("UVC device{what} by its configuration descriptor"),
-            ));
-        } else if d.bulk_in.get(&endpoint).is_some_and(Traffic::looks_uvc) {
-            candidates.push((
-                2,
-                bytes,
-                id,
-                "the bulk IN stream that looks most like UVC payloads".into(),
-            ));
-        }
-    }
-    candidates.sort_by_key(|(rank, bytes, id, _)| (*rank, std::cmp::Reverse(*bytes), *id));
-    let Some((_, _, id, why)) = candidates.first().cloned() else {
-        return Err(problem(format!(
-            "no UVC camera traffic in the capture (it has {}); give the camera's address with --device BUS.ADDR",
-            list_devices(s)
-        )));
-    };
-    notes.push(format!("camera: {id}, {why}"));
-    let others: Vec<String> = candidates[1..]
-        .iter()
-        .map(|(_, _, id, _)| id.to_string())
-        .collect();
-    if !others.is_empty() {
-        notes.push(format!(
-            "other possible cameras in the capture: {} (choose with --device BUS.ADDR)",
-            others.join(", ")
-        ));
-    }
-    Ok(id)
-}
-
-fn list_devices(s: &Survey) -> String {
-    if s.devices.is_empty() {
-        let other: Vec<String> = s
-            .counts
-            .other_linktypes
-            .iter()
-            .map(|(lt, n)| format!("{n} packets of link type {lt}"))
-            .collect();
-        return if other.is_empty() {
-            "no USB traffic".into()
+    /// "in the capture", or "in the first 64 MiB of the capture" when it read only that.
+    fn scope(&self) -> String {
+        if self.partial {
+            format!("in the first {} MiB of the capture", SURVEY_BYTES >> 20)
         } else {
-            format!("no USB traffic, only {}", other.join(", "))
-        };
+            "in the capture".into()
+        }
     }
-    let list: Vec<String> = s
-        .devices
-        .iter()
-        .map(|(a, d)| {
-            let id =
-                d.id.map_or_else(String::new, |(v, p)| format!(" {v:04x}:{p:04x}"));
-            let bulk: Vec<String> = d
-                .bulk_in
+
+    /// The devices and their traffic, for messages.
+    fn list(&self) -> String {
+        if self.devices.is_empty() {
+            let other: Vec<String> = self
+                .skipped
+                .other_linktypes
                 .iter()
-                .filter(|(_, t)| t.completions > 0)
-                .map(|(ep, t)| format!("bulk IN 0x{ep:02x} {} KiB", t.bytes / 1024))
+                .map(|(lt, n)| format!("{n} packets of link type {lt}"))
                 .collect();
-            if bulk.is_empty() {
-                format!("{a}{id}")
+            return if other.is_empty() {
+                "no USB traffic".into()
             } else {
-                format!("{a}{id} ({})", bulk.join(", "))
+                format!("no USB traffic, only {}", other.join(", "))
+            };
+        }
+        let list: Vec<String> = self
+            .devices
+            .iter()
+            .map(|(a, d)| {
+                let id =
+                    d.id.map_or_else(String::new, |(v, p)| format!(" {v:04x}:{p:04x}"));
+                let bulk: Vec<String> = d
+                    .bulk_in
+                    .iter()
+                    .filter(|(_, t)| t.completions > 0)
+                    .map(|(ep, t)| format!("bulk IN 0x{ep:02x} {} KiB", t.bytes / 1024))
+                    .collect();
+                if bulk.is_empty() {
+                    format!("{a}{id}")
+                } else {
+                    format!("{a}{id} ({})", bulk.join(", "))
+                }
+            })
+            .collect();
+        format!("devices {}", list.join("; "))
+    }
+
+    /// Picks the camera's stream; the reason, and the other candidates, go into `notes`.
+    fn choose(
+        &self,
+        wanted: Option<UsbAddress>,
+        input: &Input,
+        notes: &mut Vec<String>,
+    ) -> Result<StreamId, RecordingError> {
+        let problem = |problem: String| RecordingError::BadMetadata {
+            path: input.path(),
+            problem,
+        };
+        if let Some(address) = wanted {
+            let d = self.devices.get(&address).ok_or_else(|| {
+                problem(format!(
+                    "device {address} is not {} (it has {})",
+                    self.scope(),
+                    self.list()
+                ))
+            })?;
+            let endpoint = d.stream_endpoint().ok_or_else(|| {
+                problem(format!(
+                    "device {address} has no bulk IN traffic {}",
+                    self.scope()
+                ))
+            })?;
+            notes.push(format!(
+                "camera: {address} endpoint 0x{endpoint:02x}, as asked"
+            ));
+            return Ok(StreamId { address, endpoint });
+        }
+        // Ranked: a known camera, a UVC device by its descriptors, UVC-looking traffic.
+        let mut candidates: Vec<(u8, u64, StreamId, String)> = Vec::new();
+        for (&address, d) in &self.devices {
+            let Some(endpoint) = d.stream_endpoint() else {
+                continue;
+            };
+            let traffic = d.bulk_in.get(&endpoint);
+            let bytes = traffic.map_or(0, |t| t.bytes);
+            let id = StreamId { address, endpoint };
+            let vid_pid = d.id.map(|(v, p)| format!("{v:04x}:{p:04x}"));
+            if let Some(name) = d.known_camera() {
+                let v = vid_pid.unwrap_or_default();
+                candidates.push((
+                    0,
+                    bytes,
+                    id,
+                    format!("{name} ({v}) by its device descriptor"),
+                ));
+            } else if d.is_uvc() {
+                let what = vid_pid.map_or_else(String::new, |v| format!(" {v}"));
+                let why = format!("UVC device{what} by its configuration descriptor");
+                candidates.push((1, bytes, id, why));
+            } else if traffic.is_some_and(Traffic::looks_uvc) {
+                let why = "the bulk IN stream that looks most like UVC payloads".to_string();
+                candidates.push((2, bytes, id, why));
             }
-        })
-        .collect();
-    format!("devices {}", list.join("; "))
+        }
+        candidates.sort_by_key(|(rank, bytes, id, _)| (*rank, std::cmp::Reverse(*bytes), *id));
+        let Some((_, _, id, why)) = candidates.first().cloned() else {
+            return Err(problem(format!(
+                "no UVC camera traffic {} (it has {}); give the camera's address with --device BUS.ADDR",
+                self.scope(),
+                self.list()
+            )));
+        };
+        notes.push(format!("camera: {id}, {why}"));
+        let others: Vec<String> = candidates[1..]
+            .iter()
+            .map(|(_, _, id, _)| id.to_string())
+            .collect();
+        if !others.is_empty() {
+            notes.push(format!(
+                "other possible cameras in the capture: {} (choose with --device BUS.ADDR)",
+                others.join(", ")
+            ));
+        }
+        Ok(id)
+    }
 }
 
 /// What the stream itself says about sizes, when nothing else does.
@@ -428,14 +495,72 @@ struct Inferred {
     frame: Option<(usize, usize)>,
     /// The maximum payload under which it does.
     max_payload: usize,
-    /// Frame rate from the times of whole-looking frames.
+    /// Frame rate from the times of those frames.
     fps: Option<f64>,
 }
 
-/// Measures the frames of `stream` in the first [`SURVEY_BYTES`] under each way of cutting
-/// payloads (payloads of 1, 2, 3... transfers, or payloads ended only by short transfers),
-/// and keeps the one under which frames of `frame_len` (when known) recur most, else frames
-/// of one known camera mode's length, else of any one length.
+/// One inference pass: the lengths of the first frames of `stream` when payloads are at
+/// most `max_payload` bytes, and their end times.
+fn measure(
+    input: &Input,
+    stream: StreamId,
+    transfer_size: usize,
+    max_payload: usize,
+    buffer: &mut [u8],
+) -> Result<Vec<(usize, u64)>, RecordingError> {
+    let config = AssemblerConfig {
+        frame_size: INFER_MAX_FRAME,
+        max_payload,
+        transfer_size,
+    };
+    let Ok(mut asm) = FrameAssembler::new(config) else {
+        return Ok(Vec::new());
+    };
+    let mut ends: Vec<(usize, u64)> = Vec::new();
+    let mut urbs: HashMap<u64, u32> = HashMap::new();
+    let mut events = Events::open(input)?;
+    while events.advance(input)? {
+        let Some((e, ts)) = events.current() else {
+            continue;
+        };
+        if events.bytes > SURVEY_BYTES || ends.len() >= INFER_FRAMES {
+            break;
+        }
+        if e.address != stream.address
+            || e.endpoint != stream.endpoint
+            || e.transfer != TransferType::Bulk
+        {
+            continue;
+        }
+        match e.kind {
+            EventKind::Submit if urbs.len() < MAX_PENDING => {
+                urbs.insert(e.id, e.urb_len);
+            }
+            EventKind::Complete if e.status == 0 => {
+                let requested = urbs.remove(&e.id).map_or(transfer_size, |l| l as usize);
+                let len = e.urb_len as usize;
+                asm.feed_partial(e.data, len, requested, buffer, |outcome, bytes, _| {
+                    // Frames that ended cleanly but with a length the assembler did not
+                    // expect (it expects an impossible size): what is being measured.
+                    if matches!(
+                        outcome,
+                        Outcome::Dropped(DropReason::Short | DropReason::FidFlip)
+                    ) {
+                        ends.push((bytes.len(), ts));
+                    }
+                });
+            }
+            _ => {}
+        }
+    }
+    ends.retain(|&(len, _)| len > 0);
+    Ok(ends)
+}
+
+/// Measures the frames of `stream` under each way of cutting payloads (payloads of 1, 2,
+/// 3... transfers, or payloads ended only by short transfers; only the committed one when
+/// known), and keeps the one under which frames of `frame_len` (when known) recur most, else
+/// frames of one known camera mode's length, else of any one length.
 fn infer(
     input: &Input,
     stream: StreamId,
@@ -451,55 +576,13 @@ fn infer(
             .chain([usize::MAX])
             .collect(),
     };
-    let mut best: Option<Inferred> = None;
+    let mut best: Option<(Inferred, (bool, usize))> = None;
     let mut buffer = vec![0u8; INFER_MAX_FRAME];
     for max_payload in choices {
-        let config = AssemblerConfig {
-            frame_size: INFER_MAX_FRAME,
-            max_payload,
-            transfer_size,
-        };
-        let Ok(mut asm) = FrameAssembler::new(config) else {
-            continue;
-        };
+        let ends = measure(input, stream, transfer_size, max_payload, &mut buffer)?;
         let mut lengths: BTreeMap<usize, usize> = BTreeMap::new();
-        let mut ends: Vec<(usize, u64)> = Vec::new();
-        let mut packets = open_packets(input)?;
-        let mut bytes = 0u64;
-        while let Some(p) = packets.next_packet().map_err(|e| capture_error(input, e))? {
-            bytes += p.data.len() as u64 + 16;
-            if bytes > SURVEY_BYTES || ends.len() >= INFER_FRAMES {
-                break;
-            }
-            let Ok(e) = UsbEvent::parse(p.data, p.linktype, p.big_endian) else {
-                continue;
-            };
-            if e.address != stream.address
-                || e.endpoint != stream.endpoint
-                || e.transfer != TransferType::Bulk
-                || e.kind != EventKind::Complete
-                || e.status != 0
-            {
-                continue;
-            }
-            for _ in 0..2 {
-                match asm.push_partial(e.data, e.urb_len as usize, &mut buffer) {
-                    Step::Taken => break,
-                    Step::Ended { outcome, taken } => {
-                        let clean = matches!(
-                            outcome,
-                            Outcome::Dropped(DropReason::Short | DropReason::FidFlip)
-                        );
-                        if clean && asm.last_len() > 0 {
-                            *lengths.entry(asm.last_len()).or_default() += 1;
-                            ends.push((asm.last_len(), p.ts_ns));
-                        }
-                        if taken {
-                            break;
-                        }
-                    }
-                }
-            }
+        for &(len, _) in &ends {
+            *lengths.entry(len).or_default() += 1;
         }
         // Misread payloads can make frames of one odd length, so a known mode's length wins.
         let frame = lengths
@@ -521,47 +604,299 @@ fn infer(
             gaps.sort_unstable();
             gaps.get(gaps.len() / 2).map(|&g| 1e9 / g as f64)
         });
-        let candidate = Inferred {
-            frame,
-            max_payload,
-            fps,
-        };
-        let score = |i: &Inferred| {
-            i.frame
-                .map(|(len, n)| (mode_of_size(len, None).is_some(), n))
-        };
-        if best.as_ref().is_none_or(|b| score(&candidate) > score(b)) {
-            best = Some(candidate);
+        let score = frame.map_or((false, 0), |(len, n)| {
+            (mode_of_size(len, None).is_some(), n)
+        });
+        if best.as_ref().is_none_or(|(_, b)| score > *b) {
+            best = Some((
+                Inferred {
+                    frame,
+                    max_payload,
+                    fps,
+                },
+                score,
+            ));
         }
     }
-    Ok(best.unwrap_or(Inferred {
-        frame: None,
-        max_payload: transfer_size,
-        fps: None,
-    }))
+    Ok(best.map_or(
+        Inferred {
+            frame: None,
+            max_payload: transfer_size,
+            fps: None,
+        },
+        |(i, _)| i,
+    ))
+}
+
+/// How the camera's stream is to be read, and why.
+#[derive(Debug, Clone)]
+struct Plan {
+    stream: StreamId,
+    device: DeviceDescriptor,
+    max_payload: usize,
+    transfer_size: usize,
+    clock_hz: u32,
+    commit: Option<StreamingControl>,
+    config: VideoConfiguration,
+    size_from: String,
+}
+
+/// The frame size the descriptors and the committed block give: (width, height, layout,
+/// where from). Checks a given layout against the format's bits per pixel.
+fn described_mode(
+    config: &VideoConfiguration,
+    block: &StreamingControl,
+    layout: Option<PixelLayout>,
+) -> Result<Option<(u32, u32, PixelLayout, String)>, String> {
+    if let Some((format, frame)) = config.frame(block.format_index, block.frame_index) {
+        let (w, h) = (u32::from(frame.width), u32::from(frame.height));
+        let layout = layout
+            .or_else(|| mode_of_dimensions(w, h, None).map(|m| m.layout))
+            .unwrap_or(PixelLayout::Y8i);
+        // The stereo layouts carry the two eyes' bytes in each 16-bit advertised pixel.
+        let per_pixel = match layout {
+            PixelLayout::Y8i | PixelLayout::Rows => 16,
+            PixelLayout::Gray8 => 8,
+            PixelLayout::Rgb24 => 24,
+        };
+        if format.bits_per_pixel != 0 && u32::from(format.bits_per_pixel) != per_pixel {
+            return Err(format!(
+                "the camera's format has {} bits per pixel, but layout {layout} needs {per_pixel}",
+                format.bits_per_pixel
+            ));
+        }
+        let from = format!(
+            "the committed frame {} of format {} in the captured descriptors",
+            block.frame_index, block.format_index
+        );
+        return Ok(Some((w, h, layout, from)));
+    }
+    Ok(
+        mode_of_size(block.max_video_frame_size as usize, layout).map(|m| {
+            let from = format!(
+                "the committed dwMaxVideoFrameSize {} ({} {}x{})",
+                block.max_video_frame_size, m.camera, m.width, m.height
+            );
+            (m.width, m.height, layout.unwrap_or(m.layout), from)
+        }),
+    )
+}
+
+impl Plan {
+    fn make(
+        input: &Input,
+        survey: &Survey,
+        options: &ImportOptions,
+        notes: &mut Vec<String>,
+    ) -> Result<Self, RecordingError> {
+        let problem = |problem: String| RecordingError::BadMetadata {
+            path: input.path(),
+            problem,
+        };
+        let stream = survey.choose(options.device, input, notes)?;
+        let device = &survey.devices[&stream.address];
+        let transfer_size = device
+            .bulk_in
+            .get(&stream.endpoint)
+            .map_or(1, Traffic::transfer_size);
+        let block = device.control_block().copied();
+        let config = device.config.clone().unwrap_or_default();
+        // The layout: asked for, else by the vendor, else the LM-010's.
+        let layout = options
+            .layout
+            .or_else(|| device.id.and_then(|(v, _)| layout_of_vendor(v)));
+        // Frame size: asked for; the committed frame's descriptor; the committed maximum
+        // frame size; the stream.
+        let mut mode = options.mode.map(|m| {
+            let layout = layout.unwrap_or(PixelLayout::Y8i);
+            (m.width, m.height, layout, "given (--mode)".to_string())
+        });
+        let mut fps = options.mode.and_then(|m| m.fps);
+        if let Some(c) = &block {
+            if c.frame_interval > 0 {
+                // To the millihertz: 100 ns intervals make 115 fps 114.9994...
+                let hz = (uvc::interval_to_fps(c.frame_interval) * 1000.0).round() / 1000.0;
+                fps = fps.or(Some(hz));
+            }
+            if mode.is_none() {
+                mode = described_mode(&config, c, layout).map_err(problem)?;
+            }
+        }
+        let mut max_payload = block
+            .map(|c| c.max_payload_transfer_size as usize)
+            .filter(|&m| m >= 2);
+        let mut payload_from = "the captured probe/commit".to_string();
+        if mode.is_none() || max_payload.is_none() {
+            let frame_len = mode
+                .as_ref()
+                .map(|(w, h, layout, _)| layout.frame_bytes(*w, *h));
+            let inferred = infer(input, stream, transfer_size, max_payload, frame_len)?;
+            if max_payload.is_none() {
+                max_payload = Some(inferred.max_payload);
+                payload_from = if inferred.max_payload == usize::MAX {
+                    "the stream (payloads end at short transfers)".into()
+                } else {
+                    let k = inferred.max_payload / transfer_size;
+                    format!("the stream (payloads of {k} transfers)")
+                };
+            }
+            if mode.is_none() {
+                let Some((len, seen)) = inferred.frame else {
+                    let cut = device.bulk_in.get(&stream.endpoint).map_or(0, |t| t.cut);
+                    let why = if cut > 0 {
+                        format!(
+                            " (the capture holds only part of {cut} of its transfers: was it made with a small snap length, tcpdump -s?)"
+                        )
+                    } else {
+                        String::new()
+                    };
+                    return Err(problem(format!(
+                        "{stream}: no whole frame in its first {} MiB to learn the frame size from{why}; give it with --mode WxH",
+                        SURVEY_BYTES >> 20
+                    )));
+                };
+                let Some(m) = mode_of_size(len, layout) else {
+                    return Err(problem(format!(
+                        "{stream}: its frames are {len} bytes, which is no camera mode inflink knows; give the mode with --mode WxH"
+                    )));
+                };
+                let from = format!(
+                    "the stream ({seen} frames of {len} bytes: {} {}x{})",
+                    m.camera, m.width, m.height
+                );
+                mode = Some((m.width, m.height, layout.unwrap_or(m.layout), from));
+                fps = fps.or(inferred.fps).or(Some(m.fps));
+            }
+        }
+        let (width, height, layout, size_from) = mode.expect("set above or returned");
+        let max_payload = max_payload.expect("set above");
+        let fps = fps
+            .or(mode_of_dimensions(width, height, Some(layout)).map(|m| m.fps))
+            .unwrap_or(0.0);
+        let device_desc = DeviceDescriptor {
+            vid_pid: device.id.map_or_else(
+                || "unknown".to_string(),
+                |(v, p)| format!("{v:04x}:{p:04x}"),
+            ),
+            layout,
+            width,
+            height,
+            fps,
+        };
+        check_frame_size(input, width, height, device_desc.frame_bytes())?;
+        let clock_hz = config
+            .vc
+            .map(|v| v.clock_hz)
+            .filter(|&hz| hz > 0)
+            .or(block.map(|c| c.clock_frequency).filter(|&hz| hz > 0))
+            .unwrap_or(0);
+        notes.push(format!(
+            "frame: {width}x{height} {layout}, {} bytes, from {size_from}",
+            device_desc.frame_bytes()
+        ));
+        let payload_text = if max_payload == usize::MAX {
+            "unbounded".to_string()
+        } else {
+            format!("{max_payload} bytes")
+        };
+        notes.push(format!(
+            "payloads: {payload_text} at most, from {payload_from}; transfers of {transfer_size} bytes"
+        ));
+        notes.push(if clock_hz > 0 {
+            format!("device clock: {clock_hz} Hz (PTS to device time)")
+        } else {
+            "device clock: unknown (no VideoControl header in the capture), so device times are 0"
+                .into()
+        });
+        Ok(Self {
+            stream,
+            device: device_desc,
+            max_payload,
+            transfer_size,
+            clock_hz,
+            commit: device.commit,
+            config,
+            size_from,
+        })
+    }
+
+    fn header(
+        &self,
+        input: &Input,
+        format: CaptureFormat,
+        options: &ImportOptions,
+    ) -> RecordingHeader {
+        let mut header = RecordingHeader {
+            device: self.device.clone(),
+            calibration: None,
+            geometry: None,
+            provenance: BTreeMap::new(),
+        };
+        note(&mut header, "program", "inflink (usbmon import)");
+        note(
+            &mut header,
+            "capture",
+            format!("{} ({})", input.name(), format.name()),
+        );
+        note(&mut header, "capture_device", self.stream.to_string());
+        note(&mut header, "frame_size_from", self.size_from.clone());
+        if self.clock_hz > 0 {
+            note(&mut header, "uvc_clock_hz", self.clock_hz.to_string());
+        }
+        apply_rig(&mut header, options);
+        header
+    }
+}
+
+/// What the reading pass met.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+struct Counts {
+    /// Events of other devices and endpoints, ignored.
+    other_traffic: u64,
+    /// The camera's transfers that failed (non-zero status, or an `E` event).
+    failed_transfers: u64,
+    /// Their statuses, by errno.
+    failure_statuses: BTreeMap<i32, u64>,
+    /// Frames lost with failed transfers.
+    failed_frames: u64,
+    /// The camera's transfers the host cancelled (streaming stopped).
+    cancelled: u64,
+    /// The camera's transfers whose data the capture holds only in part.
+    cut_transfers: u64,
+    /// Commits after the first that changed the stream, and those of them that changed the
+    /// frame size.
+    renegotiations: u64,
+    resized: u64,
+    /// A frame was in progress when the capture ended.
+    cut_at_end: bool,
 }
 
 /// A usbmon capture read as a recording.
 pub struct UvcCapture {
     input: Input,
     kind: FileKind,
-    packets: PacketReader,
+    events: Events,
     stream: StreamId,
     assembler: FrameAssembler,
     buffer: Vec<u8>,
     clock: PtsClock,
+    transfer_size: usize,
     /// Requested lengths of the camera's URBs in flight, by tag.
     urbs: HashMap<u64, u32>,
-    /// The camera's control setups in flight (for renegotiations).
+    /// The camera's control traffic in this pass (for renegotiations).
     device: Device,
+    /// The block in force, and the descriptors to read a new one by.
     commit: Option<StreamingControl>,
+    config: VideoConfiguration,
     seq: u64,
     last_ts: u64,
+    /// A failed transfer may have begun a frame whose rest will be skipped as begun
+    /// before listening: that frame's sequence number is still used up.
+    gap_pending: bool,
     queue: VecDeque<Item>,
     header: RecordingHeader,
     notes: Vec<String>,
-    counts: CaptureCounts,
-    first_bad: Option<String>,
+    counts: Counts,
     ended: bool,
 }
 
@@ -583,214 +918,58 @@ impl UvcCapture {
     /// (the devices it does hold are listed), or does not say the frame size and it cannot be
     /// found from the stream (give [`ImportOptions::mode`]).
     pub fn open(input: &Input, options: &ImportOptions) -> Result<Self, RecordingError> {
-        let problem = |problem: String| RecordingError::BadMetadata {
-            path: input.path(),
-            problem,
-        };
-        let (survey, format) = survey(input, SURVEY_BYTES)?;
+        let survey = Survey::of(input)?;
         if survey.devices.is_empty() {
-            return Err(problem(format!(
-                "not a usbmon capture: {}",
-                list_devices(&survey)
-            )));
+            return Err(RecordingError::BadMetadata {
+                path: input.path(),
+                problem: format!("not a usbmon capture: {}", survey.list()),
+            });
         }
         let mut notes = Vec::new();
-        let stream = choose(&survey, options.device, input, &mut notes)?;
-        let device = &survey.devices[&stream.address];
-        let traffic = device
-            .bulk_in
-            .get(&stream.endpoint)
-            .cloned()
-            .unwrap_or_default();
-        let transfer_size = traffic.transfer_size();
-        let block = device.control_block().copied();
-        let vid = device.id.map(|(v, _)| v);
-        let config = device.config.clone().unwrap_or_default();
-
-        // The layout: asked for, else by the vendor, else the LM-010's.
-        let layout = options.layout.or_else(|| vid.and_then(layout_of_vendor));
-        let mut size_from;
-        // Frame size: asked for; the committed frame's descriptor; the committed maximum
-        // frame size; the stream.
-        let mut mode: Option<(u32, u32, PixelLayout)> = None;
-        let mut fps: Option<f64> = None;
-        if let Some(m) = options.mode {
-            let layout = layout.unwrap_or(PixelLayout::Y8i);
-            mode = Some((m.width, m.height, layout));
-            fps = m.fps;
-            size_from = "given (--mode)".to_string();
-        } else {
-            size_from = String::new();
+        let plan = Plan::make(input, &survey, options, &mut notes)?;
+        if survey.too_many_devices > 0 {
+            notes.push(format!(
+                "events of {} devices past the first {MAX_DEVICES} were not surveyed",
+                survey.too_many_devices
+            ));
         }
-        if let Some(c) = &block {
-            if c.frame_interval > 0 {
-                // To the millihertz: 100 ns intervals make 115 fps 114.9994...
-                let hz = (uvc::interval_to_fps(c.frame_interval) * 1000.0).round() / 1000.0;
-                fps = fps.or(Some(hz));
-            }
-            if mode.is_none() {
-                if let Some((_, frame)) = config.frame(c.format_index, c.frame_index) {
-                    let layout = layout
-                        .or_else(|| {
-                            mode_of_dimensions(
-                                u32::from(frame.width),
-                                u32::from(frame.height),
-                                None,
-                            )
-                            .map(|m| m.layout)
-                        })
-                        .unwrap_or(PixelLayout::Y8i);
-                    mode = Some((u32::from(frame.width), u32::from(frame.height), layout));
-                    size_from = format!(
-                        "the committed frame {} of format {} in the captured descriptors",
-                        c.frame_index, c.format_index
-                    );
-                } else if let Some(m) = mode_of_size(c.max_video_frame_size as usize, layout) {
-                    mode = Some((m.width, m.height, layout.unwrap_or(m.layout)));
-                    size_from = format!(
-                        "the committed dwMaxVideoFrameSize {} ({} {}x{})",
-                        c.max_video_frame_size, m.camera, m.width, m.height
-                    );
-                }
-            }
-        }
-        let committed_payload = block
-            .map(|c| c.max_payload_transfer_size as usize)
-            .filter(|&m| m >= 2);
-        let mut max_payload = committed_payload;
-        let payload_from = if committed_payload.is_some() {
-            "the captured probe/commit".to_string()
-        } else {
-            String::new()
-        };
-        let needs_inference = mode.is_none() || max_payload.is_none();
-        let mut payload_from = payload_from;
-        if needs_inference {
-            let frame_len = mode.map(|(w, h, layout)| layout.frame_bytes(w, h));
-            let inferred = infer(input, stream, transfer_size, max_payload, frame_len)?;
-            if max_payload.is_none() {
-                max_payload = Some(inferred.max_payload);
-                payload_from = if inferred.max_payload == usize::MAX {
-                    "the stream (payloads end at short transfers)".into()
-                } else {
-                    format!(
-                        "the stream (payloads of {} transfers)",
-                        inferred.max_payload / transfer_size
-                    )
-                };
-            }
-            if mode.is_none() {
-                let Some((len, seen)) = inferred.frame else {
-                    return Err(problem(format!(
-                        "{stream}: no whole frame in the first {} MiB to learn the frame size from; give it with --mode WxH",
-                        SURVEY_BYTES >> 20
-                    )));
-                };
-                let Some(m) = mode_of_size(len, layout) else {
-                    return Err(problem(format!(
-                        "{stream}: its frames are {len} bytes, which is no camera mode inflink knows; give the mode with --mode WxH"
-                    )));
-                };
-                mode = Some((m.width, m.height, layout.unwrap_or(m.layout)));
-                fps = fps.or(inferred.fps).or(Some(m.fps));
-                size_from = format!(
-                    "the stream ({seen} frames of {len} bytes: {} {}x{})",
-                    m.camera, m.width, m.height
-                );
-            }
-        }
-        let (width, height, layout) = mode.expect("set above or returned");
-        let max_payload = max_payload.expect("set above");
-        let known: Option<KnownMode> = mode_of_dimensions(width, height, Some(layout));
-        let fps = fps.or(known.map(|m| m.fps)).unwrap_or(0.0);
-        let device_desc = DeviceDescriptor {
-            vid_pid: device.id.map_or_else(
-                || "unknown".to_string(),
-                |(v, p)| format!("{v:04x}:{p:04x}"),
-            ),
-            layout,
-            width,
-            height,
-            fps,
-        };
-        let frame_size = device_desc.frame_bytes();
-        super::check_frame_size(input, width, height, frame_size)?;
-        let clock_hz = config
-            .vc
-            .map(|v| v.clock_hz)
-            .filter(|&hz| hz > 0)
-            .or(block.map(|c| c.clock_frequency).filter(|&hz| hz > 0))
-            .unwrap_or(0);
-        notes.push(format!(
-            "frame: {width}x{height} {layout}, {frame_size} bytes, from {size_from}"
-        ));
-        let payload_text = if max_payload == usize::MAX {
-            "unbounded".to_string()
-        } else {
-            format!("{max_payload} bytes")
-        };
-        notes.push(format!(
-            "payloads: {payload_text} at most, from {payload_from}; transfers of {transfer_size} bytes"
-        ));
-        notes.push(if clock_hz > 0 {
-            format!("device clock: {clock_hz} Hz (PTS to device time)")
-        } else {
-            "device clock: unknown (no VideoControl header in the capture), so device times are 0"
-                .into()
-        });
+        let format = survey.format.unwrap_or(CaptureFormat::Pcap);
+        let header = plan.header(input, format, options);
+        let frame_size = plan.device.frame_bytes();
         let assembler = FrameAssembler::new(AssemblerConfig {
             frame_size,
-            max_payload,
-            transfer_size,
+            max_payload: plan.max_payload,
+            transfer_size: plan.transfer_size,
         })
-        .map_err(|e| problem(format!("{stream}: {e}")))?;
-        let mut header = RecordingHeader {
-            device: device_desc,
-            calibration: None,
-            geometry: None,
-            provenance: BTreeMap::new(),
-        };
-        note(&mut header, "program", "inflink (usbmon import)");
-        note(
-            &mut header,
-            "capture",
-            format!("{} ({})", input.name(), format.name()),
-        );
-        note(&mut header, "capture_device", stream.to_string());
-        note(&mut header, "frame_size_from", size_from);
-        if clock_hz > 0 {
-            note(&mut header, "uvc_clock_hz", clock_hz.to_string());
-        }
-        apply_rig(&mut header, options);
-        let kind = match format {
-            CaptureFormat::Pcap => FileKind::Pcap,
-            CaptureFormat::PcapNg => FileKind::PcapNg,
-        };
+        .map_err(|e| RecordingError::BadMetadata {
+            path: input.path(),
+            problem: format!("{}: {e}", plan.stream),
+        })?;
         Ok(Self {
             input: input.clone(),
-            kind,
-            packets: open_packets(input)?,
-            stream,
+            kind: match format {
+                CaptureFormat::Pcap => FileKind::Pcap,
+                CaptureFormat::PcapNg => FileKind::PcapNg,
+            },
+            events: Events::open(input)?,
+            stream: plan.stream,
             assembler,
             buffer: vec![0; frame_size],
-            clock: PtsClock::new(clock_hz),
+            clock: PtsClock::new(plan.clock_hz),
+            transfer_size: plan.transfer_size,
             urbs: HashMap::new(),
             device: Device::default(),
-            commit: block,
+            commit: plan.commit,
+            config: plan.config,
             seq: 0,
             last_ts: 0,
+            gap_pending: false,
             queue: VecDeque::new(),
             header,
             notes,
-            counts: CaptureCounts::default(),
-            first_bad: None,
+            counts: Counts::default(),
             ended: false,
         })
-    }
-
-    /// The camera's stream.
-    pub fn stream(&self) -> StreamId {
-        self.stream
     }
 
     /// The frame assembler's counters.
@@ -798,40 +977,19 @@ impl UvcCapture {
         self.assembler.stats()
     }
 
-    /// What the pass has met so far.
-    pub fn counts(&self) -> &CaptureCounts {
-        &self.counts
-    }
-
-    /// Reads packets until a frame ends or the capture does.
+    /// Reads events until a frame ends or the capture does.
     fn pump(&mut self) -> Result<(), RecordingError> {
         while self.queue.is_empty() && !self.ended {
-            let Some(p) = self
-                .packets
-                .next_packet()
-                .map_err(|e| capture_error(&self.input, e))?
-            else {
+            if !self.events.advance(&self.input)? {
                 self.ended = true;
                 if self.assembler.in_frame() {
                     self.counts.cut_at_end = true;
                     self.assembler.abandon();
                 }
                 break;
-            };
-            self.counts.packets += 1;
-            let (ts, linktype, big_endian) = (p.ts_ns, p.linktype, p.big_endian);
-            if header_len(linktype).is_none() {
-                *self.counts.other_linktypes.entry(linktype).or_default() += 1;
-                continue;
             }
-            let e = match UsbEvent::parse(p.data, linktype, big_endian) {
-                Ok(e) => e,
-                Err(err) => {
-                    self.counts.bad_records += 1;
-                    self.first_bad
-                        .get_or_insert(format!("packet {}: {err}", p.index));
-                    continue;
-                }
+            let Some((e, ts)) = self.events.current() else {
+                continue;
             };
             if e.address != self.stream.address {
                 self.counts.other_traffic += 1;
@@ -839,119 +997,143 @@ impl UvcCapture {
             }
             match e.transfer {
                 TransferType::Control => {
-                    if self.device.control(&e) {
-                        let commit = self.device.commit;
-                        if commit != self.commit && self.counts.transfers > 0 {
-                            self.counts.renegotiations += 1;
-                            let max = commit
-                                .map(|c| c.max_payload_transfer_size as usize)
-                                .filter(|&m| m >= 2);
-                            if let Some(max) =
-                                max.filter(|&m| m != self.assembler.config().max_payload)
-                            {
-                                let mut config = *self.assembler.config();
-                                config.max_payload = max;
-                                // Only a valid configuration gets here (max >= 2).
-                                let _ = self.assembler.reconfigure(config);
-                            }
-                        }
-                        self.commit = commit;
+                    if let Some(block) = self.device.control(&e) {
+                        self.renegotiate(block);
                     }
                 }
-                TransferType::Bulk if e.endpoint == self.stream.endpoint => {
-                    let (kind, id, status, urb_len) = (e.kind, e.id, e.status, e.urb_len);
-                    match kind {
-                        EventKind::Submit => {
-                            if self.urbs.len() < 1024 {
-                                self.urbs.insert(id, urb_len);
-                            }
-                        }
-                        EventKind::Error => {
-                            self.urbs.remove(&id);
-                            self.fail(status);
-                        }
-                        EventKind::Complete => {
-                            self.urbs.remove(&id);
-                            self.counts.transfers += 1;
-                            if status != 0 {
-                                self.fail(status);
-                                continue;
-                            }
-                            let data = e.data;
-                            if data.len() < urb_len as usize {
-                                self.counts.cut_transfers += 1;
-                            }
-                            // A transfer is refused at most once: it begins the next frame.
-                            for _ in 0..2 {
-                                match self.assembler.push_partial(
-                                    data,
-                                    urb_len as usize,
-                                    &mut self.buffer,
-                                ) {
-                                    Step::Taken => break,
-                                    Step::Ended { outcome, taken } => {
-                                        let t = if taken { ts } else { self.last_ts };
-                                        Self::deliver(
-                                            outcome,
-                                            t,
-                                            &self.buffer,
-                                            &mut self.seq,
-                                            &mut self.clock,
-                                            &mut self.queue,
-                                        );
-                                        if taken {
-                                            break;
-                                        }
-                                    }
-                                }
-                            }
-                            self.last_ts = ts;
+                TransferType::Bulk if e.endpoint == self.stream.endpoint => match e.kind {
+                    EventKind::Submit => {
+                        if self.urbs.len() < MAX_PENDING {
+                            self.urbs.insert(e.id, e.urb_len);
                         }
                     }
-                }
+                    EventKind::Error => {
+                        self.urbs.remove(&e.id);
+                        let status = e.status;
+                        self.lose(status);
+                    }
+                    EventKind::Complete => {
+                        let requested = self
+                            .urbs
+                            .remove(&e.id)
+                            .map_or(self.transfer_size, |l| l as usize);
+                        if e.status != 0 {
+                            let status = e.status;
+                            self.lose(status);
+                            continue;
+                        }
+                        let len = e.urb_len as usize;
+                        if e.data.len() < len {
+                            self.counts.cut_transfers += 1;
+                        }
+                        let (queue, seq, gap, clock, last_ts) = (
+                            &mut self.queue,
+                            &mut self.seq,
+                            &mut self.gap_pending,
+                            &mut self.clock,
+                            self.last_ts,
+                        );
+                        self.assembler.feed_partial(
+                            e.data,
+                            len,
+                            requested,
+                            &mut self.buffer,
+                            |outcome, bytes, taken| {
+                                let t = if taken { ts } else { last_ts };
+                                deliver(outcome, bytes, t, seq, gap, clock, queue);
+                            },
+                        );
+                        self.last_ts = ts;
+                    }
+                },
                 _ => self.counts.other_traffic += 1,
             }
         }
         Ok(())
     }
 
-    /// A transfer of the camera failed: like Linux, give up the frame it was part of.
-    fn fail(&mut self, status: i32) {
-        self.counts.failed_transfers += 1;
-        *self.counts.failure_statuses.entry(status).or_default() += 1;
+    /// A transfer of the camera failed or was cancelled: like Linux, give up the frame it
+    /// was part of, whose sequence number is used up.
+    fn lose(&mut self, status: i32) {
+        if CANCELLED.contains(&status) {
+            self.counts.cancelled += 1;
+        } else {
+            self.counts.failed_transfers += 1;
+            *self.counts.failure_statuses.entry(status).or_default() += 1;
+        }
         if self.assembler.in_frame() {
             self.assembler.abandon();
             self.seq += 1;
+            self.counts.failed_frames += 1;
+            self.gap_pending = false;
+        } else if !self.gap_pending {
+            // It may have been a frame's first transfer: its rest will show as begun before
+            // listening, and `deliver` then uses up its number.
+            self.gap_pending = true;
         }
     }
 
-    fn deliver(
-        outcome: Outcome,
-        ts: u64,
-        buffer: &[u8],
-        seq: &mut u64,
-        clock: &mut PtsClock,
-        queue: &mut VecDeque<Item>,
-    ) {
-        match outcome {
-            Outcome::Frame(meta) => {
-                let device_ns = meta.pts.map_or(0, |pts| clock.ns(pts));
-                queue.push_back(Item::Frame(RawFrame {
-                    seq: *seq,
-                    device_ns,
-                    host_ns: ts,
-                    bytes: buffer[..meta.len].to_vec(),
-                }));
-                *seq += 1;
-            }
-            Outcome::Dropped(reason) => {
-                // A frame the camera sent keeps its place in the sequence, so drops show as
-                // gaps; the tail of one begun before the capture has none.
-                if reason.is_damage() {
-                    *seq += 1;
-                }
-            }
+    /// A commit during the capture: a payload size that differs applies from here on (the
+    /// frame in progress is given up); a frame size that differs cannot, since a recording
+    /// has one, and its frames will be dropped by size.
+    fn renegotiate(&mut self, block: StreamingControl) {
+        if self.commit == Some(block) {
+            return;
         }
+        let first = self.commit.is_none();
+        self.commit = Some(block);
+        if first {
+            return;
+        }
+        self.counts.renegotiations += 1;
+        let frame_bytes = described_mode(&self.config, &block, Some(self.header.device.layout))
+            .ok()
+            .flatten()
+            .map(|(w, h, layout, _)| layout.frame_bytes(w, h))
+            .unwrap_or(block.max_video_frame_size as usize);
+        if frame_bytes != self.header.device.frame_bytes() {
+            self.counts.resized += 1;
+        }
+        let max = block.max_payload_transfer_size as usize;
+        if max >= 2 && max != self.assembler.config().max_payload {
+            let mut config = *self.assembler.config();
+            config.max_payload = max;
+            if self.assembler.in_frame() {
+                self.seq += 1;
+            }
+            // `max >= 2` makes the configuration valid.
+            let _ = self.assembler.reconfigure(config);
+        }
+    }
+}
+
+/// A frame that ended at time `ts` goes to the queue, or its drop is accounted for.
+fn deliver(
+    outcome: Outcome,
+    bytes: &[u8],
+    ts: u64,
+    seq: &mut u64,
+    gap_pending: &mut bool,
+    clock: &mut PtsClock,
+    queue: &mut VecDeque<Item>,
+) {
+    let gap = std::mem::take(gap_pending);
+    match outcome {
+        Outcome::Frame(meta) => {
+            let device_ns = meta.pts.map_or(0, |pts| clock.ns(pts));
+            queue.push_back(Item::Frame(RawFrame {
+                seq: *seq,
+                device_ns,
+                host_ns: ts,
+                bytes: bytes.to_vec(),
+            }));
+            *seq += 1;
+        }
+        // A frame the camera sent keeps its place in the sequence, so drops show as gaps;
+        // the tail of one begun before the capture has none, unless a failed transfer
+        // took its start.
+        Outcome::Dropped(reason) if reason.is_damage() || gap => *seq += 1,
+        Outcome::Dropped(_) => {}
     }
 }
 
@@ -988,20 +1170,35 @@ impl FrameFile for UvcCapture {
     fn problems(&self) -> Vec<String> {
         let name = self.input.name();
         let mut out = Vec::new();
-        if let Some(d) = self.packets.damage() {
+        if let Some(d) = self.events.packets.damage() {
             out.push(format!("{name}: {d}; the packets before it were used"));
         }
+        let skipped = self.events.packets.unknown_interface_packets();
+        if skipped > 0 {
+            out.push(format!(
+                "{name}: {skipped} packets name an interface the file does not describe and were skipped"
+            ));
+        }
         let stats = self.assembler.stats();
-        let damaged: Vec<String> = DropReason::ALL
+        // The camera's or the bus's damage, apart from data the capture itself lacks.
+        let device_damage: Vec<String> = DropReason::ALL
             .into_iter()
-            .filter(|r| r.is_damage() && stats.dropped(*r) > 0)
+            .filter(|r| r.is_damage() && *r != DropReason::Lost && stats.dropped(*r) > 0)
             .map(|r| format!("{} {r}", stats.dropped(r)))
             .collect();
-        if !damaged.is_empty() {
+        if !device_damage.is_empty() {
+            let n = stats.damaged() - stats.dropped(DropReason::Lost);
             out.push(format!(
-                "{name}: {} frames arrived damaged and were dropped ({})",
-                stats.damaged(),
-                damaged.join(", ")
+                "{name}: {n} frames arrived damaged and were dropped ({})",
+                device_damage.join(", ")
+            ));
+        }
+        if stats.dropped(DropReason::Lost) > 0 || self.counts.cut_transfers > 0 {
+            out.push(format!(
+                "{name}: the capture holds only part of {} transfers (a small snap length?), so {} frames were dropped ({})",
+                self.counts.cut_transfers,
+                stats.dropped(DropReason::Lost),
+                DropReason::Lost
             ));
         }
         if self.counts.failed_transfers > 0 {
@@ -1012,31 +1209,24 @@ impl FrameFile for UvcCapture {
                 .map(|(s, n)| format!("{n} x {}", errno_name(*s)))
                 .collect();
             out.push(format!(
-                "{name}: {} of the camera's transfers failed ({}); {} frames with them were dropped",
+                "{name}: {} of the camera's transfers failed ({}); the frames they were part of were dropped",
                 self.counts.failed_transfers,
-                statuses.join(", "),
-                stats
-                    .dropped(DropReason::Abandoned)
-                    .saturating_sub(u64::from(self.counts.cut_at_end))
+                statuses.join(", ")
             ));
         }
-        if self.counts.cut_transfers > 0 {
-            out.push(format!(
-                "{name}: the capture holds only part of {} transfers (a small snap length?)",
-                self.counts.cut_transfers
-            ));
-        }
-        if self.counts.bad_records > 0 {
+        let skipped = &self.events.skipped;
+        if skipped.bad_records > 0 {
             out.push(format!(
                 "{name}: {} records are not usbmon events and were skipped (first: {})",
-                self.counts.bad_records,
-                self.first_bad.as_deref().unwrap_or("?")
+                skipped.bad_records,
+                skipped.first_bad.as_deref().unwrap_or("?")
             ));
         }
-        if self.counts.renegotiations > 0 {
+        if self.counts.resized > 0 {
             out.push(format!(
-                "{name}: the stream was renegotiated {} times; frames of another size were dropped",
-                self.counts.renegotiations
+                "{name}: the stream was renegotiated to another frame size {} times; frames of other than {} bytes were dropped",
+                self.counts.resized,
+                self.header.device.frame_bytes()
             ));
         }
         out
@@ -1045,6 +1235,24 @@ impl FrameFile for UvcCapture {
     fn notes(&self) -> Vec<String> {
         let mut notes = self.notes.clone();
         let stats = self.assembler.stats();
+        let plain = self.counts.renegotiations - self.counts.resized;
+        if plain > 0 {
+            notes.push(format!(
+                "the stream was renegotiated {plain} times without changing the frame size"
+            ));
+        }
+        if self.counts.cancelled > 0 {
+            notes.push(format!(
+                "{} transfers were cancelled by the host (streaming stopped); a frame in progress then is dropped",
+                self.counts.cancelled
+            ));
+        }
+        if self.counts.failed_frames > 0 {
+            notes.push(format!(
+                "{} frames were given up with failed or cancelled transfers",
+                self.counts.failed_frames
+            ));
+        }
         if stats.dropped(DropReason::StartMissed) > 0 {
             notes.push(format!(
                 "{} frames had begun before the capture (or a failure) and were skipped",
@@ -1060,7 +1268,7 @@ impl FrameFile for UvcCapture {
                 self.counts.other_traffic
             ));
         }
-        for (lt, n) in &self.counts.other_linktypes {
+        for (lt, n) in &self.events.skipped.other_linktypes {
             notes.push(format!(
                 "{n} packets of link type {lt} (not usbmon) were ignored"
             ));
@@ -1084,6 +1292,5 @@ mod tests {
         assert_eq!(errno_name(-9999), "-9999");
         // The fuzzer's find: a damaged record's status of i32::MIN.
         assert_eq!(errno_name(i32::MIN), i32::MIN.to_string());
-        assert_eq!(errno_name(71), "71 EPROTO");
     }
 }

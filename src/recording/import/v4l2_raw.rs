@@ -19,9 +19,6 @@ use std::io::Read;
 /// The marker before each frame of a `--stream-to-hdr` dump, as it is on disk.
 pub const HDR_MAGIC: [u8; 4] = *b"rdhV";
 
-/// Largest frame a `--stream-to-hdr` length may claim before it is taken for damage.
-const MAX_FRAME: usize = 64 << 20;
-
 /// A V4L2 dump read as a recording.
 pub struct V4l2Dump {
     input: Input,
@@ -31,6 +28,8 @@ pub struct V4l2Dump {
     frame_bytes: usize,
     period_ns: f64,
     seq: u64,
+    /// Frames delivered.
+    delivered: u64,
     offset: u64,
     buffer: Vec<u8>,
     /// Frames skipped for their size (hdr dumps), by size.
@@ -155,6 +154,7 @@ impl V4l2Dump {
             frame_bytes,
             period_ns: if fps > 0.0 { 1e9 / fps } else { 0.0 },
             seq: 0,
+            delivered: 0,
             offset: 0,
             buffer: Vec::with_capacity(frame_bytes),
             wrong_size: BTreeMap::new(),
@@ -187,7 +187,19 @@ impl V4l2Dump {
             bytes: self.buffer.clone(),
         });
         self.seq += 1;
+        self.delivered += 1;
         item
+    }
+
+    /// Skips `n` bytes without keeping them; how many there were.
+    fn skip(&mut self, n: usize) -> Result<usize, RecordingError> {
+        let got = std::io::copy(&mut (&mut self.reader).take(n as u64), &mut std::io::sink())
+            .map_err(|source| RecordingError::Io {
+                path: self.input.path(),
+                source,
+            })?;
+        self.offset += got;
+        Ok(got as usize)
     }
 
     fn stop(&mut self, why: String) {
@@ -245,7 +257,7 @@ impl FrameFile for V4l2Dump {
             if self.buffer[..4] != HDR_MAGIC {
                 self.stop(format!(
                     "no Vhdr marker at byte {at} (the dump is damaged there); the {} frames before it were used",
-                    self.seq
+                    self.delivered
                 ));
                 break;
             }
@@ -255,20 +267,25 @@ impl FrameFile for V4l2Dump {
                 self.buffer[6],
                 self.buffer[7],
             ]) as usize;
-            if len > MAX_FRAME {
+            if len > super::MAX_FRAME_BYTES {
                 self.stop(format!(
                     "the frame at byte {at} claims {len} bytes, more than any camera sends"
                 ));
                 break;
             }
-            let got = self.fill(len)?;
+            let right_size = len == self.frame_bytes;
+            let got = if right_size {
+                self.fill(len)?
+            } else {
+                self.skip(len)?
+            };
             if got < len {
                 self.stop(format!(
                     "the dump is cut off inside the frame at byte {at} ({got} of its {len} bytes); it was dropped"
                 ));
                 break;
             }
-            if len != self.frame_bytes {
+            if !right_size {
                 // A short or errored buffer: its place in the sequence is kept.
                 *self.wrong_size.entry(len).or_default() += 1;
                 self.seq += 1;
