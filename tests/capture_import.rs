@@ -843,3 +843,32 @@ fn a_dump_converts_to_a_recording_that_replays() {
     let frames = frames_of(&mut *file);
     assert_eq!(frames.len(), 2);
 }
+
+#[test]
+fn a_capture_of_a_recording_from_time_zero_keeps_its_times_in_order() {
+    // A v4l2 dump's frames start at time 0: the enumeration must fit before it.
+    let mut raw = Vec::new();
+    for k in 0..2 {
+        raw.extend(lm_frame(k));
+    }
+    let mut dump = open_bytes("dump.raw", raw, &ImportOptions::default());
+    let (bytes, _) = write_camera_capture(
+        &mut *dump,
+        std::path::Path::new("dump.raw"),
+        Vec::new(),
+        &CameraCaptureOptions::default(),
+    )
+    .unwrap();
+    let mut packets =
+        inflink::recording::import::capture::PacketReader::new(std::io::Cursor::new(bytes.clone()))
+            .unwrap();
+    let mut last = 0;
+    while let Some(p) = packets.next_packet().unwrap() {
+        assert!(p.ts_ns >= last, "packet {} goes back in time", p.index);
+        last = p.ts_ns;
+    }
+    let mut file = open_bytes("zero.pcap", bytes, &ImportOptions::default());
+    let frames = frames_of(&mut *file);
+    let times: Vec<u64> = frames.iter().map(|f| f.host_ns).collect();
+    assert_eq!(times, vec![0, (1e9f64 / 115.0).round() as u64]);
+}

@@ -44,6 +44,7 @@ pub mod summary;
 pub mod truth;
 mod writer;
 
+pub(crate) use reader::read_full;
 pub use reader::{CorruptChunk, Item, ReadReport, RecordingReader, Truncation};
 pub use truth::Truth;
 pub use writer::{FlushPolicy, RecordingWriter, WriterOptions};

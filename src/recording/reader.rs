@@ -489,7 +489,7 @@ impl<R: Read> RecordingReader<R> {
 }
 
 /// Reads until `buf` is full or the stream ends; returns the bytes read.
-fn read_full(src: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+pub(crate) fn read_full(src: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < buf.len() {
         match src.read(&mut buf[n..]) {

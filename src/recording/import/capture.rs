@@ -134,7 +134,7 @@ impl PacketReader {
         // error (pcap-parser would report a parse failure). pcap-parser reads its first
         // block with one `read`, so it gets the whole peeked start.
         let mut start = vec![0u8; 1 << 16];
-        let got = read_up_to(&mut reader, &mut start)?;
+        let got = crate::recording::read_full(&mut reader, &mut start)?;
         start.truncate(got);
         let format = match sniff(&start) {
             Some(f) => f,
@@ -364,20 +364,6 @@ fn ts_resolution(if_tsresol: u8) -> Option<u64> {
     } else {
         1u64.checked_shl(n).filter(|_| n < 64)
     }
-}
-
-/// Fills `buf` from `r` as far as the data goes; the number of bytes read.
-fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        match r.read(&mut buf[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(n)
 }
 
 /// The capture format of a file starting with `magic` (its first four bytes), if it is one.

@@ -373,21 +373,12 @@ impl Input {
     /// [`RecordingError::Io`] when it cannot be read.
     pub fn kind(&self) -> Result<FileKind, RecordingError> {
         let mut start = [0u8; 8];
-        let mut r = self.open()?;
-        let mut n = 0;
-        while n < start.len() {
-            match r.read(&mut start[n..]) {
-                Ok(0) => break,
-                Ok(k) => n += k,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(source) => {
-                    return Err(RecordingError::Io {
-                        path: self.path(),
-                        source,
-                    });
-                }
+        let n = super::read_full(&mut self.open()?, &mut start).map_err(|source| {
+            RecordingError::Io {
+                path: self.path(),
+                source,
             }
-        }
+        })?;
         Ok(FileKind::sniff(&start[..n]))
     }
 }
