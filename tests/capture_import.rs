@@ -872,3 +872,82 @@ fn a_capture_of_a_recording_from_time_zero_keeps_its_times_in_order() {
     let times: Vec<u64> = frames.iter().map(|f| f.host_ns).collect();
     assert_eq!(times, vec![0, (1e9f64 / 115.0).round() as u64]);
 }
+
+/// Byte offsets of the records of a classic pcap file.
+fn record_offsets(pcap: &[u8]) -> Vec<usize> {
+    let mut at = 24;
+    let mut out = Vec::new();
+    while at + 16 <= pcap.len() {
+        out.push(at);
+        let caplen = u32::from_le_bytes(pcap[at + 8..at + 12].try_into().unwrap()) as usize;
+        at += 16 + caplen;
+    }
+    out
+}
+
+#[test]
+fn a_damaged_record_mid_file_stops_there_and_keeps_what_came_before() {
+    let mut cam = Cam::new(cam_address());
+    for _ in 0..6 {
+        cam.frame();
+    }
+    let mut bytes = cam.bytes();
+    let records = record_offsets(&bytes);
+    // A record two thirds in claims 4 GB.
+    let bad = records[records.len() * 2 / 3];
+    bytes[bad + 8..bad + 12].copy_from_slice(&0xffff_fff0u32.to_le_bytes());
+    let (frames, problems, _) = read_small(bytes, &ImportOptions::default());
+    assert!(frames.len() >= 3 && frames.len() < 6, "{frames:?}");
+    for (i, &(seq, k)) in frames.iter().enumerate() {
+        assert_eq!((seq, k), (i as u64, i));
+    }
+    assert!(problems.contains(&format!("at byte {bad}")), "{problems}");
+}
+
+#[test]
+fn a_pcapng_block_of_impossible_length_stops_there() {
+    let mut bytes = std::fs::read("tests/fixtures/capture/small.pcapng").unwrap();
+    // Walk the blocks (little-endian file) to one two thirds in, and give it length 5.
+    let mut at = 0;
+    let mut blocks = Vec::new();
+    while at + 8 <= bytes.len() {
+        blocks.push(at);
+        at += u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
+    }
+    let bad = blocks[blocks.len() * 2 / 3];
+    bytes[bad + 4..bad + 8].copy_from_slice(&5u32.to_le_bytes());
+    let (frames, problems, _) = read_small(bytes, &ImportOptions::default());
+    assert!(!frames.is_empty() && frames.len() < 4, "{frames:?}");
+    assert!(
+        problems.contains(&format!(
+            "the block at byte {bad} has an impossible length of 5 bytes"
+        )),
+        "{problems}"
+    );
+}
+
+#[test]
+fn a_renegotiation_to_another_frame_size_drops_those_frames_and_says_so() {
+    let mut cam = Cam::new(cam_address());
+    cam.frame();
+    cam.frame();
+    cam.t += 10_000_000;
+    // The stream restarts at 16x8: frames of 256 bytes, which this recording cannot hold.
+    cam.t = cam
+        .w
+        .enumerate((0xf182, 0x0003), (16, 8, 100_000), 256, cam.t, 1_000_000)
+        .unwrap();
+    cam.w.start(cam.t).unwrap();
+    for k in 0..2u32 {
+        for t in cam.w.frame_transfers(&[k as u8; 256], k) {
+            cam.t += 100_000;
+            cam.w.transfer(&t, t.len() as u32, 0, cam.t).unwrap();
+        }
+    }
+    let (frames, problems, _) = read_small(cam.bytes(), &ImportOptions::default());
+    assert_eq!(frames, vec![(0, 0), (1, 1)]);
+    assert!(
+        problems.contains("renegotiated to another frame size 1 times; frames of other than 512 bytes were dropped"),
+        "{problems}"
+    );
+}

@@ -204,8 +204,10 @@ fn looks_like_payload(data: &[u8]) -> bool {
 #[derive(Debug, Clone, Default)]
 struct Device {
     id: Option<(u16, u16)>,
+    /// The first whole configuration descriptor (the one the first commit refers to), and
+    /// the latest (a re-enumerated device's).
     config: Option<VideoConfiguration>,
-    config_len: usize,
+    latest_config: Option<VideoConfiguration>,
     /// The first commit (the survey keeps the stream's starting parameters).
     commit: Option<StreamingControl>,
     probe: Option<StreamingControl>,
@@ -255,9 +257,17 @@ impl Device {
                             u16::from_le_bytes([e.data[10], e.data[11]]),
                         ));
                     }
-                    (0x80, 6) if setup[3] == 2 && e.data.len() > self.config_len => {
-                        self.config_len = e.data.len();
-                        self.config = Some(uvc::parse_configuration(e.data));
+                    // A whole configuration descriptor: as long as its wTotalLength (the
+                    // first read of one is usually its 9-byte head).
+                    (0x80, 6)
+                        if setup[3] == 2
+                            && e.data.len() >= 9
+                            && e.data.len()
+                                >= usize::from(u16::from_le_bytes([e.data[2], e.data[3]])) =>
+                    {
+                        let c = uvc::parse_configuration(e.data);
+                        self.config.get_or_insert_with(|| c.clone());
+                        self.latest_config = Some(c);
                     }
                     (request::TYPE_GET, request::GET_CUR) if value == request::VS_PROBE => {
                         if let Ok(c) = StreamingControl::parse(e.data) {
@@ -1086,7 +1096,8 @@ impl UvcCapture {
             return;
         }
         self.counts.renegotiations += 1;
-        let frame_bytes = described_mode(&self.config, &block, Some(self.header.device.layout))
+        let config = self.device.latest_config.as_ref().unwrap_or(&self.config);
+        let frame_bytes = described_mode(config, &block, Some(self.header.device.layout))
             .ok()
             .flatten()
             .map(|(w, h, layout, _)| layout.frame_bytes(w, h))
