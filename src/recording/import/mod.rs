@@ -7,10 +7,11 @@
 //! ([`v4l2_raw`]). Every [`FrameFile`] yields [`Item`]s and says what damage it met, so the
 //! replay source, `inflink info` and `inflink convert` treat them all alike.
 //!
-//! A capture does not say everything a recording does. What it lacks is filled in, and each
-//! guess is recorded in the header's provenance: the frame size and layout from the captured
-//! descriptors and probe/commit, else from the stream itself, else from [`ImportOptions::mode`];
-//! the calibration and link geometry from [`ImportOptions`] (a camera does not send them).
+//! A capture does not say everything a recording does. What it lacks is filled in, and where
+//! each value came from is recorded in the header's provenance: the frame size from
+//! [`ImportOptions::mode`] when given, else the captured descriptors and probe/commit, else
+//! the stream itself (a dump's: its file size or frame lengths); the calibration and link
+//! geometry from [`ImportOptions`] (a camera does not send them).
 
 pub mod camera_capture;
 pub mod capture;
