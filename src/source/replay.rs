@@ -108,13 +108,17 @@ fn read_ahead(
 }
 
 impl ReplaySource {
-    /// Opens the recording `path` for replay (or a capture or dump, with default import
-    /// options).
+    /// Opens the recording `path` for replay (or a capture or dump, read as `inflink replay`
+    /// reads them by default: inflink's default rig where it fits).
     ///
     /// # Errors
     /// [`SourceError::Recording`] if the file cannot be read.
     pub fn open(path: &Path, options: ReplayOptions) -> Result<Self, SourceError> {
-        Self::open_with(path, options, &ImportOptions::default())
+        let import = ImportOptions {
+            default_rig: true,
+            ..ImportOptions::default()
+        };
+        Self::open_with(path, options, &import)
     }
 
     /// Opens any file inflink reads frames from: a recording, a usbmon capture or a V4L2
