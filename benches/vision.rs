@@ -78,6 +78,11 @@ fn stages(c: &mut Criterion) {
     c.bench_function("stage: CLAHE, one eye", |b| {
         b.iter(|| clahe.apply(black_box(eye), 640, 240, &mut out))
     });
+    // The exact histogram Otsu needs is a floor under the whole stage: one read-modify-write
+    // per pixel, whatever else gets faster.
+    c.bench_function("stage: Otsu histogram alone, one eye", |b| {
+        b.iter(|| histogram(black_box(&out)))
+    });
     let mut bin = BinaryImage::new();
     c.bench_function("stage: Otsu + binarise, one eye", |b| {
         b.iter(|| {

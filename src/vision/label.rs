@@ -213,10 +213,6 @@ impl Labeller {
     ) {
         self.width = width;
         self.height = height;
-        self.runs.clear();
-        self.row_start.clear();
-        self.parent.clear();
-        self.acc.clear();
         if self.sums.len() != width + 1 {
             self.sums.clear();
             let (mut s1, mut s2) = (0u64, 0u64);
@@ -225,6 +221,17 @@ impl Labeller {
                 (s1, s2) = (s1 + x, s2 + x * x);
             }
         }
+        // The buffers are worked on as locals: through `self` the compiler would reload each
+        // Vec's pointer and length after every store.
+        let mut runs = std::mem::take(&mut self.runs);
+        let mut row_start = std::mem::take(&mut self.row_start);
+        let mut parent = std::mem::take(&mut self.parent);
+        let mut acc = std::mem::take(&mut self.acc);
+        let sums = &self.sums[..];
+        runs.clear();
+        row_start.clear();
+        parent.clear();
+        acc.clear();
         let reach = u32::from(conn == Connectivity::Eight);
         let last_x = (width as u32).wrapping_sub(1);
         let last_y = (height as u32).wrapping_sub(1);
@@ -232,44 +239,45 @@ impl Labeller {
         for y in 0..height {
             let row = row(y);
             let yu = y as u32;
-            let here = self.runs.len();
-            self.row_start.push(here as u32);
+            let edge_row = yu == 0 || yu == last_y;
+            let here = runs.len();
+            row_start.push(here as u32);
             let mut j = above.start;
             for_each_run(row, invert, width, |x0, x1| {
                 // Runs above that touch [x0 - reach, x1 + reach].
-                while j < above.end && self.runs[j].x1 + reach < x0 {
+                while j < above.end && runs[j].x1 + reach < x0 {
                     j += 1;
                 }
                 let mut label = u32::MAX;
                 let mut k = j;
-                while k < above.end && self.runs[k].x0 <= x1 + reach {
-                    let r = find(&mut self.parent, self.runs[k].label);
+                while k < above.end && runs[k].x0 <= x1 + reach {
+                    let r = find(&mut parent, runs[k].label);
                     label = if label == u32::MAX {
                         r
                     } else {
-                        self.join(label, r)
+                        join(&mut parent, &mut acc, label, r)
                     };
                     k += 1;
                 }
                 if label == u32::MAX {
-                    label = self.parent.len() as u32;
-                    self.parent.push(label);
-                    self.acc.push(Acc::new(x0, yu));
+                    label = parent.len() as u32;
+                    parent.push(label);
+                    acc.push(Acc::new(x0, yu));
                 }
-                let border = x0 == 0 || x1 == last_x || yu == 0 || yu == last_y;
-                self.acc[label as usize].add_run(x0, x1, yu, &self.sums, border);
-                self.runs.push(Run { x0, x1, label });
+                let border = edge_row || x0 == 0 || x1 == last_x;
+                acc[label as usize].add_run(x0, x1, yu, sums, border);
+                runs.push(Run { x0, x1, label });
             });
-            above = here..self.runs.len();
+            above = here..runs.len();
         }
-        self.row_start.push(self.runs.len() as u32);
+        row_start.push(runs.len() as u32);
         // A non-root's parent is a smaller label, already numbered when it is reached.
         self.remap.clear();
         self.components.clear();
-        for l in 0..self.parent.len() {
-            let p = self.parent[l] as usize;
+        for (l, &p) in parent.iter().enumerate() {
+            let p = p as usize;
             if p == l {
-                let a = &self.acc[l];
+                let a = &acc[l];
                 let label = self.components.len() as u32 + 1;
                 self.remap.push(label);
                 self.components.push(Component {
@@ -284,18 +292,10 @@ impl Labeller {
                 self.remap.push(r);
             }
         }
-    }
-
-    /// Joins two roots, keeping the smaller label and its sums; returns the root.
-    fn join(&mut self, a: u32, b: u32) -> u32 {
-        if a == b {
-            return a;
-        }
-        let (lo, hi) = (a.min(b), a.max(b));
-        self.parent[hi as usize] = lo;
-        let h = self.acc[hi as usize];
-        self.acc[lo as usize].merge(&h);
-        lo
+        self.runs = runs;
+        self.row_start = row_start;
+        self.parent = parent;
+        self.acc = acc;
     }
 
     /// The label of pixel `(x, y)` in the last call, or 0 if it is not one of the labelled
@@ -386,6 +386,18 @@ fn for_each_run(words: &[u64], invert: bool, width: usize, mut f: impl FnMut(u32
             return;
         }
     }
+}
+
+/// Joins two roots, keeping the smaller label and its sums; returns the root.
+fn join(parent: &mut [u32], acc: &mut [Acc], a: u32, b: u32) -> u32 {
+    if a == b {
+        return a;
+    }
+    let (lo, hi) = (a.min(b), a.max(b));
+    parent[hi as usize] = lo;
+    let h = acc[hi as usize];
+    acc[lo as usize].merge(&h);
+    lo
 }
 
 /// Root of `l` with path halving.

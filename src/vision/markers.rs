@@ -233,8 +233,7 @@ impl Identifier {
         let bg = tracer.background().components();
         // Polygon moments only for the boundaries that become features; the chain walk needs
         // only the area each encloses, which the trace measured.
-        let poly =
-            |i: usize| Features::of(&Moments::of_pixel_polygon(tracer.points(&boundaries[i])));
+        let poly = |i: usize| Features::of(&boundaries[i].moments());
         let big = |c: &Component| c.area() >= MIN_REGION;
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
         // Area each boundary encloses: what a light region holds, including everything inside.

@@ -78,14 +78,20 @@ impl Moments {
             a02 = a02.wrapping_add(dxy.wrapping_mul(yp * sy + y * y));
             (xp, yp) = (x, y);
         }
-        let s = if a00 < 0 { -1.0 } else { 1.0 };
+        Self::from_polygon_sums([a00, a10, a01, a20, a11, a02])
+    }
+
+    /// Moments from the exact integer Green's-theorem sums of a pixel polygon, in the order
+    /// `m00, m10, m01, m20, m11, m02` (before the divisions by 2, 6, 6, 12, 24, 12).
+    pub(crate) fn from_polygon_sums(a: [i64; 6]) -> Self {
+        let s = if a[0] < 0 { -1.0 } else { 1.0 };
         Self {
-            m00: s * a00 as f64 / 2.0,
-            m10: s * a10 as f64 / 6.0,
-            m01: s * a01 as f64 / 6.0,
-            m20: s * a20 as f64 / 12.0,
-            m11: s * a11 as f64 / 24.0,
-            m02: s * a02 as f64 / 12.0,
+            m00: s * a[0] as f64 / 2.0,
+            m10: s * a[1] as f64 / 6.0,
+            m01: s * a[2] as f64 / 6.0,
+            m20: s * a[3] as f64 / 12.0,
+            m11: s * a[4] as f64 / 24.0,
+            m02: s * a[5] as f64 / 12.0,
         }
     }
 

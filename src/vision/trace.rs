@@ -16,6 +16,7 @@
 
 use super::binary::BinaryImage;
 use super::label::{Connectivity, Labeller};
+use super::moments::Moments;
 
 /// Clockwise on screen, starting west: W, NW, N, NE, E, SE, S, SW.
 const DIRS: [(i32, i32); 8] = [
@@ -52,15 +53,20 @@ pub struct Boundary {
     pub parent: Option<usize>,
     start: usize,
     len: usize,
-    /// Twice the signed area of the polygon through the points (shoelace sum).
-    area2: i64,
+    sums: PolygonSums,
 }
 
 impl Boundary {
     /// Area of the polygon through the boundary's pixel centres (the `m00` of
     /// [`crate::vision::Moments::of_pixel_polygon`] of its points).
     pub fn area(&self) -> f64 {
-        self.area2.unsigned_abs() as f64 / 2.0
+        self.sums.0[0].unsigned_abs() as f64 / 2.0
+    }
+
+    /// Moments of the polygon through the boundary's pixel centres, summed during the trace:
+    /// equal to [`Moments::of_pixel_polygon`] of [`Tracer::points`].
+    pub fn moments(&self) -> Moments {
+        self.sums.moments()
     }
 }
 
@@ -122,7 +128,7 @@ impl Tracer {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
             let start = self.points.len();
-            let area2 = trace_one(bin, c.first_pixel, 0, &mut self.points);
+            let sums = trace_one(bin, c.first_pixel, 0, &mut self.points);
             self.boundaries.push(Boundary {
                 kind: BoundaryKind::Outer,
                 component: c.label,
@@ -130,7 +136,7 @@ impl Tracer {
                 parent: None,
                 start,
                 len: self.points.len() - start,
-                area2,
+                sums,
             });
             while let Some(&&(component, hole)) = holes.peek() {
                 if component != c.label {
@@ -139,7 +145,7 @@ impl Tracer {
                 holes.next();
                 let (hx, hy) = self.bg.components()[hole as usize - 1].first_pixel;
                 let start = self.points.len();
-                let area2 = trace_one(bin, (hx - 1, hy), 4, &mut self.points);
+                let sums = trace_one(bin, (hx - 1, hy), 4, &mut self.points);
                 self.hole_boundary[hole as usize] = Some(self.boundaries.len());
                 self.boundaries.push(Boundary {
                     kind: BoundaryKind::Hole,
@@ -148,7 +154,7 @@ impl Tracer {
                     parent: Some(outer),
                     start,
                     len: self.points.len() - start,
-                    area2,
+                    sums,
                 });
             }
         }
@@ -257,51 +263,96 @@ static NEXT: [u8; 8 * 512] = {
 
 /// Three pixels of 0/1 bytes, read four at a time, as three bits west to east: the multiply
 /// moves bytes 0, 1, 2 to bits 16, 17, 18 without carries into them.
-#[inline]
+#[inline(always)]
 fn three(px: &[u8], at: usize) -> usize {
     let v = u32::from_le_bytes(px[at..at + 4].try_into().expect("4 bytes")) & 0x0001_0101;
     ((u64::from(v) * ((1 << 16) | (1 << 9) | (1 << 2))) >> 16) as usize & 7
 }
 
+/// The 3x3 neighbourhood code of the pixel at buffer index `c` (see [`neighbour_bits`]).
+#[inline(always)]
+fn code(px: &[u8], stride: usize, c: usize) -> usize {
+    three(px, c - stride - 1) | three(px, c - 1) << 3 | three(px, c + stride - 1) << 6
+}
+
+/// Green's-theorem sums of a traced boundary's polygon, in exact wrapping integer arithmetic:
+/// the same sums as [`Moments::of_pixel_polygon`] over the boundary's points.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct PolygonSums([i64; 6]);
+
+impl PolygonSums {
+    /// Adds the edge from `(x, y)` by one step `(dx, dy)`.
+    #[inline(always)]
+    fn add_step(&mut self, x: i64, y: i64, dx: i64, dy: i64) {
+        let (x1, y1) = (x + dx, y + dy);
+        let c = x.wrapping_mul(dy).wrapping_sub(y.wrapping_mul(dx));
+        let (sx, sy) = (x + x1, y + y1);
+        let a = &mut self.0;
+        a[0] = a[0].wrapping_add(c);
+        a[1] = a[1].wrapping_add(c.wrapping_mul(sx));
+        a[2] = a[2].wrapping_add(c.wrapping_mul(sy));
+        a[3] = a[3].wrapping_add(c.wrapping_mul(x * sx + x1 * x1));
+        a[4] = a[4].wrapping_add(c.wrapping_mul(x * (sy + y) + x1 * (sy + y1)));
+        a[5] = a[5].wrapping_add(c.wrapping_mul(y * sy + y1 * y1));
+    }
+
+    fn moments(&self) -> Moments {
+        Moments::from_polygon_sums(self.0)
+    }
+}
+
 /// Traces one boundary from `start`, whose background neighbour in direction `back` is where
-/// the trace comes from; appends the points and returns twice the polygon's signed area.
-fn trace_one(bin: &BinaryImage, start: (u32, u32), back: usize, out: &mut Vec<(u32, u32)>) -> i64 {
+/// the trace comes from; appends the points and returns the polygon's sums.
+fn trace_one(
+    bin: &BinaryImage,
+    start: (u32, u32),
+    back: usize,
+    out: &mut Vec<(u32, u32)>,
+) -> PolygonSums {
     // The border (and one spare byte at the end of the buffer) makes every neighbourhood read
     // of an image pixel a valid index.
-    let s = bin.stride() as isize;
-    let offset: [isize; 8] = [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1];
     let px = bin.padded();
     let stride = bin.stride();
+    let s = stride as isize;
+    let offset: [isize; 8] = [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1];
     let origin = bin.index(start.0 as usize, start.1 as usize);
     out.push(start);
-    let (mut c, mut b) = (origin, back);
-    let (mut x, mut y) = (start.0 as i32, start.1 as i32);
-    let mut first: Option<usize> = None;
-    // Shoelace sum of the steps: each step from (x, y) by (dx, dy) adds x dy - y dx.
-    let mut area2 = 0i64;
+    let mut sums = PolygonSums::default();
+    let first = usize::from(NEXT[(back & 7) << 9 | code(px, stride, origin)]);
+    if first == 8 {
+        return sums; // an isolated pixel
+    }
+    // Points go through a small buffer: pushing each onto the Vec would cost a capacity check
+    // and keep the loop's state in memory.
+    let mut buf = [(0u32, 0u32); 256];
+    let mut n = 0usize;
+    let (mut c, mut d) = (origin, first);
+    let (mut x, mut y) = (i64::from(start.0), i64::from(start.1));
     loop {
-        let code =
-            three(px, c - stride - 1) | three(px, c - 1) << 3 | three(px, c + stride - 1) << 6;
-        let d = usize::from(NEXT[b * 512 + code]);
-        if d == 8 {
-            break; // an isolated pixel
-        }
-        if c == origin && first == Some(d) {
-            // Back at the start, leaving the way it first left: done. The start was appended
-            // again on re-entry; drop the copy.
-            out.pop();
-            break;
-        }
-        first.get_or_insert(d);
         c = c.wrapping_add_signed(offset[d]);
         let (dx, dy) = DIRS[d];
-        area2 += i64::from(x * dy - y * dx);
+        let (dx, dy) = (i64::from(dx), i64::from(dy));
+        // The moments ride along: the loop is bound by the latency of finding the next pixel
+        // (load, table, offset), and these sums are independent of it.
+        sums.add_step(x, y, dx, dy);
         x += dx;
         y += dy;
-        b = BACK[d];
-        out.push((x as u32, y as u32));
+        // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
+        // never says "isolated" here; the mask keeps the index in range regardless.
+        d = usize::from(NEXT[BACK[d] << 9 | code(px, stride, c)]) & 7;
+        if c == origin && d == first {
+            // Back at the start, leaving the way it first left: done (Jacob's criterion).
+            break;
+        }
+        buf[n] = (x as u32, y as u32);
+        n += 1;
+        if n == buf.len() {
+            out.extend_from_slice(&buf);
+            n = 0;
+        }
     }
-    area2
+    out.extend_from_slice(&buf[..n]);
+    sums
 }
 
 #[cfg(test)]
@@ -329,8 +380,7 @@ mod tests {
             let mut im = [0u8; 9];
             im[((1 + dy) * 3 + 1 + dx) as usize] = 1;
             let bin = BinaryImage::from_mask(&im, 3, 3);
-            let (px, c, st) = (bin.padded(), bin.index(1, 1), bin.stride());
-            let code = three(px, c - st - 1) | three(px, c - 1) << 3 | three(px, c + st - 1) << 6;
+            let code = code(bin.padded(), bin.stride(), bin.index(1, 1));
             assert_eq!(neighbour_bits(code), 1 << d, "direction {d}");
             for b in 0..8 {
                 assert_eq!(usize::from(NEXT[b * 512 + code]), d);
@@ -381,8 +431,7 @@ mod tests {
     }
 
     #[test]
-    fn traced_area_is_the_polygon_area_of_the_points() {
-        use crate::vision::Moments;
+    fn traced_moments_are_the_polygon_moments_of_the_points() {
         let (w, h) = (37, 23);
         let im: Vec<u8> = (0..w * h)
             .map(|i: usize| u8::from(((i * 2_654_435_761usize) >> 7) % 5 < 3))
@@ -391,7 +440,23 @@ mod tests {
         let bs = t.trace_mask(&im, w, h).to_vec();
         assert!(bs.len() > 10);
         for b in &bs {
-            assert_eq!(b.area(), Moments::of_pixel_polygon(t.points(b)).m00);
+            let want = Moments::of_pixel_polygon(t.points(b));
+            assert_eq!(b.area(), want.m00);
+            assert_eq!(b.moments(), want);
+        }
+        // Long boundaries too (more points than the trace buffers at a time).
+        let (w, h) = (400, 300);
+        let disc: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64 - 200.3, (i / w) as f64 - 149.6);
+                u8::from(x * x + y * y * 1.5 < 150.0 * 150.0 && x * x + y * y > 80.0 * 80.0)
+            })
+            .collect();
+        let bs = t.trace_mask(&disc, w, h).to_vec();
+        assert_eq!(bs.len(), 2);
+        for b in &bs {
+            assert!(t.points(b).len() > 256);
+            assert_eq!(b.moments(), Moments::of_pixel_polygon(t.points(b)));
         }
     }
 
