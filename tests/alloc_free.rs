@@ -10,13 +10,21 @@ struct Counting;
 thread_local! {
     static ON: Cell<bool> = const { Cell::new(false) };
     static COUNT: Cell<usize> = const { Cell::new(0) };
+    /// Allocations of at least [`BIG`] bytes.
+    static BIG_COUNT: Cell<usize> = const { Cell::new(0) };
 }
 
-fn note() {
+/// What counts as a big allocation: a frame buffer, a chunk, never bookkeeping.
+const BIG: usize = 64 << 10;
+
+fn note(size: usize) {
     // `try_with`: allocation during thread teardown must not panic.
     let _ = ON.try_with(|on| {
         if on.get() {
             let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+            if size >= BIG {
+                let _ = BIG_COUNT.try_with(|c| c.set(c.get() + 1));
+            }
         }
     });
 }
@@ -24,17 +32,17 @@ fn note() {
 // SAFETY: forwards every call to the system allocator unchanged; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        note();
+        note(l.size());
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(l) }
     }
     unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        note();
+        note(l.size());
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc_zeroed(l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        note();
+        note(n);
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(p, l, n) }
     }
@@ -54,6 +62,86 @@ fn allocations(f: impl FnOnce()) -> usize {
     f();
     ON.with(|on| on.set(false));
     COUNT.with(|c| c.get())
+}
+
+/// Allocations of [`BIG`] bytes or more that `f` makes on this thread.
+fn big_allocations(f: impl FnOnce()) -> usize {
+    BIG_COUNT.with(|c| c.set(0));
+    ON.with(|on| on.set(true));
+    f();
+    ON.with(|on| on.set(false));
+    BIG_COUNT.with(|c| c.get())
+}
+
+#[test]
+fn a_recording_read_with_its_frames_handed_back_allocates_no_frame_buffers() {
+    use inflink::frame::RawFrame;
+    use inflink::recording::{FlushPolicy, Item, RecordingReader, RecordingWriter, WriterOptions};
+    use std::io::Cursor;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join("stereo-multi.mcap");
+    let mut r = RecordingReader::open(&path).unwrap();
+    let h = r.header();
+    let mut frames = Vec::new();
+    while let Some(i) = r.next_item().unwrap() {
+        if let Item::Frame(f) = i {
+            frames.push(f.bytes);
+        }
+    }
+    // 200 frames in chunks of 16, so that reading goes through a dozen chunks.
+    let options = WriterOptions {
+        zstd_level: 1,
+        flush: FlushPolicy {
+            max_frames: 16,
+            ..FlushPolicy::default()
+        },
+    };
+    let mut w = RecordingWriter::new(Cursor::new(Vec::new()), &h, options).unwrap();
+    for k in 0..200u64 {
+        let f = RawFrame {
+            seq: k,
+            device_ns: k * 8_700_000,
+            host_ns: k * 8_700_000,
+            bytes: frames[k as usize % frames.len()].clone(),
+        };
+        w.write_frame(&f).unwrap();
+    }
+    let file = w.finish().unwrap().into_inner();
+    // Reads every frame, checking each against what was written; handing the bytes back or
+    // keeping them. The first 48 frames (three chunks) let the buffers grow.
+    let read = |recycle: bool| {
+        let mut r =
+            RecordingReader::from_reader(Cursor::new(&file[..]), "mem".into(), None).unwrap();
+        let (mut seen, mut kept) = (0u64, Vec::new());
+        let mut next = |r: &mut RecordingReader<Cursor<&[u8]>>| {
+            while let Some(i) = r.next_item().unwrap() {
+                if let Item::Frame(f) = i {
+                    assert_eq!(f.bytes, frames[seen as usize % frames.len()]);
+                    seen += 1;
+                    if recycle {
+                        r.recycle(f.bytes);
+                    } else {
+                        kept.push(f.bytes);
+                    }
+                    return true;
+                }
+            }
+            false
+        };
+        for _ in 0..48 {
+            assert!(next(&mut r));
+        }
+        let big = big_allocations(|| while next(&mut r) {});
+        assert_eq!(seen, 200);
+        big
+    };
+    let (recycled, kept) = (read(true), read(false));
+    assert!(kept >= 152, "keeping the frames allocates each ({kept})");
+    assert_eq!(
+        recycled, 0,
+        "{recycled} frame-sized allocations reading 152 frames with their buffers handed back"
+    );
 }
 
 #[test]

@@ -116,7 +116,18 @@ pub struct RecordingReader<R: Read = BufReader<File>> {
     report: ReadReport,
     done: bool,
     raw_channel_seen: bool,
+    /// Buffers kept from record to record, so that reading on allocates nothing once they
+    /// have grown: the record being read, a chunk's decompressed content, a zstd context, and
+    /// frame buffers handed back through [`RecordingReader::recycle`].
+    body: Vec<u8>,
+    content: Vec<u8>,
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    spare: Vec<Vec<u8>>,
 }
+
+/// Most frame buffers kept for reuse: a chunk's frames (inflink writes up to 64 a chunk) and
+/// those in flight behind them.
+const MAX_SPARE: usize = 128;
 
 /// Longest top-level record read into memory; anything claiming more is treated as damage.
 const MAX_RECORD: u64 = 1 << 32;
@@ -179,6 +190,10 @@ impl<R: Read> RecordingReader<R> {
             report: ReadReport::default(),
             done: false,
             raw_channel_seen: false,
+            body: Vec::new(),
+            content: Vec::new(),
+            zstd: None,
+            spare: Vec::new(),
         };
         // Read until the first frame is buffered (or the data ends), so that the header is known.
         while !reader.done && !reader.pending.iter().any(|i| matches!(i, Item::Frame(_))) {
@@ -222,6 +237,14 @@ impl<R: Read> RecordingReader<R> {
     /// Problems met so far; complete once [`RecordingReader::next_item`] has returned `None`.
     pub fn report(&self) -> &ReadReport {
         &self.report
+    }
+
+    /// Gives back the bytes of a frame this reader returned, to hold a later frame: a replay
+    /// that hands its frames back reads on without allocating.
+    pub fn recycle(&mut self, bytes: Vec<u8>) {
+        if self.spare.len() < MAX_SPARE && bytes.capacity() > 0 {
+            self.spare.push(bytes);
+        }
     }
 
     /// The next message, or `None` at the end of the data.
@@ -275,18 +298,34 @@ impl<R: Read> RecordingReader<R> {
             return Ok(());
         }
         let want = len.min(cap) as usize;
-        let mut body = vec![0u8; want];
-        let got = self.read(&mut body)?;
+        let mut body = std::mem::take(&mut self.body);
+        body.clear();
+        body.resize(want, 0);
+        let result = self.read_record(start, opcode, len, &mut body);
+        self.body = body;
+        result
+    }
+
+    /// Reads the body of a record whose header [`RecordingReader::step`] read into `body`
+    /// (sized to what the file should hold) and queues what it holds.
+    fn read_record(
+        &mut self,
+        start: u64,
+        opcode: u8,
+        len: u64,
+        body: &mut Vec<u8>,
+    ) -> Result<(), RecordingError> {
+        let got = self.read(body)?;
         body.truncate(got);
         let complete = got as u64 == len;
         match opcode {
-            op::CHUNK => self.chunk(start, &body, complete)?,
+            op::CHUNK => self.chunk(start, body, complete)?,
             _ if !complete => self.truncated(start, false, 0, 9 + got as u64)?,
             op::DATA_END | op::FOOTER => {
                 self.report.complete = true;
                 self.done = true;
             }
-            _ => self.parsed(opcode, &body, &format!("at byte {start}")),
+            _ => self.parsed(opcode, body, &format!("at byte {start}")),
         }
         Ok(())
     }
@@ -332,9 +371,52 @@ impl<R: Read> RecordingReader<R> {
             return Ok(());
         }
         let data = &data[..header.compressed_size as usize];
-        let (content, decode_error) =
-            decompress(&header.compression, data, header.uncompressed_size as usize);
-        let (records, framing_error) = inner_records(&content);
+        let size = header.uncompressed_size as usize;
+        let mut content = std::mem::take(&mut self.content);
+        let decode_error = self.decompress_whole(&header.compression, data, size, &mut content);
+        self.check_chunk(start, &content, decode_error, &header, corrupt);
+        self.content = content;
+        Ok(())
+    }
+
+    /// Decompresses a chunk that should decode whole into `content`: zstd straight into the
+    /// reused buffer with a reused context; anything else, or zstd data that does not decode
+    /// in one go, the streaming way (which keeps what decodes before damage).
+    fn decompress_whole(
+        &mut self,
+        compression: &str,
+        data: &[u8],
+        size: usize,
+        content: &mut Vec<u8>,
+    ) -> Option<String> {
+        content.clear();
+        if compression == "zstd" {
+            content.reserve(size);
+            if self.zstd.is_none() {
+                self.zstd = zstd::bulk::Decompressor::new().ok();
+            }
+            if let Some(z) = &mut self.zstd
+                && z.decompress_to_buffer(data, content).is_ok()
+            {
+                return None;
+            }
+            content.clear();
+        }
+        let (decoded, error) = decompress(compression, data, size);
+        content.extend_from_slice(&decoded);
+        error
+    }
+
+    /// Checks a decompressed complete chunk and queues its records, or reports it corrupt.
+    fn check_chunk(
+        &mut self,
+        start: u64,
+        content: &[u8],
+        decode_error: Option<String>,
+        header: &ChunkHeader,
+        corrupt: impl Fn(String) -> CorruptChunk,
+    ) {
+        let (records, framing_error) = inner_records(content);
         let problem = decode_error.or(framing_error).or_else(|| {
             if content.len() as u64 != header.uncompressed_size {
                 Some(format!(
@@ -343,7 +425,7 @@ impl<R: Read> RecordingReader<R> {
                     header.uncompressed_size
                 ))
             } else if header.uncompressed_crc != 0
-                && crc32fast::hash(&content) != header.uncompressed_crc
+                && crc32fast::hash(content) != header.uncompressed_crc
             {
                 Some("CRC mismatch".to_string())
             } else {
@@ -361,7 +443,6 @@ impl<R: Read> RecordingReader<R> {
                 }
             }
         }
-        Ok(())
     }
 
     /// Parses one record found inside a chunk.
@@ -453,11 +534,14 @@ impl<R: Read> RecordingReader<R> {
                     ));
                     return;
                 }
+                let mut bytes = self.spare.pop().unwrap_or_default();
+                bytes.clear();
+                bytes.extend_from_slice(data);
                 self.pending.push_back(Item::Frame(RawFrame {
                     seq: u64::from(h.sequence),
                     device_ns: h.publish_time,
                     host_ns: h.log_time,
-                    bytes: data.to_vec(),
+                    bytes,
                 }));
             }
             Kind::Truth => match serde_json::from_slice::<Truth>(data) {

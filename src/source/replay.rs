@@ -17,7 +17,7 @@
 use super::{FrameSlot, Next, Source, SourceError, SourceInfo, sleep_until};
 use crate::recording::import::{self, FrameFile, ImportOptions};
 use crate::recording::{Item, RecordingError};
-use crossbeam_channel::{Receiver, bounded};
+use crossbeam_channel::{Receiver, Sender, bounded};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -46,6 +46,8 @@ enum Read {
 /// A recording replayed frame by frame.
 pub struct ReplaySource {
     items: Receiver<Read>,
+    /// Frame buffers handed back to the reader once copied into a slot.
+    recycle: Sender<Vec<u8>>,
     info: SourceInfo,
     options: ReplayOptions,
     /// An item read past the frame it followed (when it was not that frame's truth).
@@ -70,16 +72,27 @@ pub struct ReplaySource {
     ended: bool,
 }
 
-/// Reads `reader` (then, looping, the file again and again) into `tx`.
+/// The reading side of a replay's channels.
+struct Ends {
+    tx: Sender<Read>,
+    /// Frame buffers the replay is done with, for the reader to fill again.
+    recycled: Receiver<Vec<u8>>,
+}
+
+/// Reads `reader` (then, looping, the file again and again) into `ends.tx`.
 fn read_ahead(
     mut reader: Box<dyn FrameFile>,
     path: PathBuf,
     import: ImportOptions,
     looping: bool,
-    tx: crossbeam_channel::Sender<Read>,
+    ends: Ends,
 ) {
+    let Ends { tx, recycled } = ends;
     loop {
         loop {
+            for bytes in recycled.try_iter() {
+                reader.recycle(bytes);
+            }
             match reader.next_item() {
                 Ok(Some(item)) => {
                     if tx.send(Read::Item(item)).is_err() {
@@ -142,14 +155,21 @@ impl ReplaySource {
             paced: options.realtime,
         };
         let (tx, rx) = bounded(READ_AHEAD);
+        // Room for every buffer that can be in flight (read ahead, plus a chunk's worth the
+        // reader holds): a full channel only means a buffer is dropped, never a wait.
+        let (recycle, recycled) = bounded(READ_AHEAD + 64);
         let p = path.to_path_buf();
         let import = import.clone();
         std::thread::Builder::new()
             .name("inflink-reader".into())
-            .spawn(move || read_ahead(reader, p, import, options.looping, tx))
+            .spawn(move || {
+                let ends = Ends { tx, recycled };
+                read_ahead(reader, p, import, options.looping, ends)
+            })
             .map_err(|e| SourceError::Open(format!("starting the reader thread: {e}")))?;
         Ok(Self {
             items: rx,
+            recycle,
             info,
             options,
             peeked: None,
@@ -288,7 +308,9 @@ impl Source for ReplaySource {
         slot.device_ns = f.device_ns;
         slot.host_ns = f.host_ns;
         slot.truth = truth;
-        slot.fill(&f.bytes)?;
+        let filled = slot.fill(&f.bytes);
+        let _ = self.recycle.try_send(f.bytes);
+        filled?;
         Ok(Next::Frame)
     }
 

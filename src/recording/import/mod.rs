@@ -267,6 +267,12 @@ pub trait FrameFile: Send {
     /// The damage met so far, one line each, and counts of frames dropped and why.
     fn problems(&self) -> Vec<String>;
 
+    /// Takes back the bytes of a frame this file returned, to reuse for a later one (files
+    /// that cannot reuse them drop them).
+    fn recycle(&mut self, bytes: Vec<u8>) {
+        drop(bytes);
+    }
+
     /// Facts about how the file was read (the device chosen, where the frame size came
     /// from), one line each; empty for recordings.
     fn notes(&self) -> Vec<String> {
@@ -294,6 +300,9 @@ impl<R: Read + Send> FrameFile for RecordingReader<R> {
     }
     fn next_item(&mut self) -> Result<Option<Item>, RecordingError> {
         RecordingReader::next_item(self)
+    }
+    fn recycle(&mut self, bytes: Vec<u8>) {
+        RecordingReader::recycle(self, bytes);
     }
     fn problems(&self) -> Vec<String> {
         self.report().problems()
