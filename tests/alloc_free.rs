@@ -10,20 +10,18 @@ struct Counting;
 thread_local! {
     static ON: Cell<bool> = const { Cell::new(false) };
     static COUNT: Cell<usize> = const { Cell::new(0) };
-    /// Allocations of at least [`BIG`] bytes.
-    static BIG_COUNT: Cell<usize> = const { Cell::new(0) };
+    /// Allocations of exactly [`SIZED`] bytes.
+    static SIZED_COUNT: Cell<usize> = const { Cell::new(0) };
+    static SIZED: Cell<usize> = const { Cell::new(usize::MAX) };
 }
-
-/// What counts as a big allocation: a frame buffer, a chunk, never bookkeeping.
-const BIG: usize = 64 << 10;
 
 fn note(size: usize) {
     // `try_with`: allocation during thread teardown must not panic.
     let _ = ON.try_with(|on| {
         if on.get() {
             let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            if size >= BIG {
-                let _ = BIG_COUNT.try_with(|c| c.set(c.get() + 1));
+            if SIZED.try_with(|s| s.get() == size).unwrap_or(false) {
+                let _ = SIZED_COUNT.try_with(|c| c.set(c.get() + 1));
             }
         }
     });
@@ -64,13 +62,14 @@ fn allocations(f: impl FnOnce()) -> usize {
     COUNT.with(|c| c.get())
 }
 
-/// Allocations of [`BIG`] bytes or more that `f` makes on this thread.
-fn big_allocations(f: impl FnOnce()) -> usize {
-    BIG_COUNT.with(|c| c.set(0));
+/// Allocations of exactly `size` bytes that `f` makes on this thread.
+fn sized_allocations(size: usize, f: impl FnOnce()) -> usize {
+    SIZED.with(|s| s.set(size));
+    SIZED_COUNT.with(|c| c.set(0));
     ON.with(|on| on.set(true));
     f();
     ON.with(|on| on.set(false));
-    BIG_COUNT.with(|c| c.get())
+    SIZED_COUNT.with(|c| c.get())
 }
 
 #[test]
@@ -132,9 +131,10 @@ fn a_recording_read_with_its_frames_handed_back_allocates_no_frame_buffers() {
         for _ in 0..48 {
             assert!(next(&mut r));
         }
-        let big = big_allocations(|| while next(&mut r) {});
+        // A frame's buffer is exactly a frame long; chunks and records are larger.
+        let n = sized_allocations(h.device.frame_bytes(), || while next(&mut r) {});
         assert_eq!(seen, 200);
-        big
+        n
     };
     let (recycled, kept) = (read(true), read(false));
     assert!(kept >= 152, "keeping the frames allocates each ({kept})");

@@ -111,23 +111,40 @@ pub struct RecordingReader<R: Read = BufReader<File>> {
     offset: u64,
     len: Option<u64>,
     channels: HashMap<u16, Kind>,
-    pending: VecDeque<Item>,
+    pending: VecDeque<Queued>,
     header: PartialHeader,
     report: ReadReport,
     done: bool,
     raw_channel_seen: bool,
-    /// Buffers kept from record to record, so that reading on allocates nothing once they
-    /// have grown: the record being read, a chunk's decompressed content, a zstd context, and
-    /// frame buffers handed back through [`RecordingReader::recycle`].
-    body: Vec<u8>,
+    /// The decompressed chunk the queued frames are in.
     content: Vec<u8>,
+    /// One zstd context for every chunk, and frame buffers handed back through
+    /// [`RecordingReader::recycle`], so that reading allocates per chunk, not per frame.
     zstd: Option<zstd::bulk::Decompressor<'static>>,
     spare: Vec<Vec<u8>>,
+    /// Address and length of `content` while its records are parsed (`(0, 0)` otherwise),
+    /// to tell frames inside it from frames elsewhere.
+    chunk: (usize, usize),
 }
 
-/// Most frame buffers kept for reuse: a chunk's frames (inflink writes up to 64 a chunk) and
-/// those in flight behind them.
-const MAX_SPARE: usize = 128;
+/// Most frame buffers kept for reuse: a replay hands one back for each frame it takes, so a
+/// few cover the steady state without holding idle memory.
+const MAX_SPARE: usize = 4;
+
+/// A message read but not yet handed out.
+#[derive(Debug)]
+enum Queued {
+    Item(Item),
+    /// A frame whose bytes are still in the decompressed chunk (`content[start..start + len]`):
+    /// copied out only when its turn comes, so a chunk's frames are not all held twice.
+    Frame {
+        seq: u64,
+        device_ns: u64,
+        host_ns: u64,
+        start: usize,
+        len: usize,
+    },
+}
 
 /// Longest top-level record read into memory; anything claiming more is treated as damage.
 const MAX_RECORD: u64 = 1 << 32;
@@ -190,13 +207,14 @@ impl<R: Read> RecordingReader<R> {
             report: ReadReport::default(),
             done: false,
             raw_channel_seen: false,
-            body: Vec::new(),
             content: Vec::new(),
             zstd: None,
             spare: Vec::new(),
+            chunk: (0, 0),
         };
         // Read until the first frame is buffered (or the data ends), so that the header is known.
-        while !reader.done && !reader.pending.iter().any(|i| matches!(i, Item::Frame(_))) {
+        let frame = |q: &Queued| matches!(q, Queued::Frame { .. } | Queued::Item(Item::Frame(_)));
+        while !reader.done && !reader.pending.iter().any(frame) {
             reader.step()?;
         }
         if !reader.raw_channel_seen {
@@ -254,8 +272,26 @@ impl<R: Read> RecordingReader<R> {
     /// [`RecordingReader::report`] instead.
     pub fn next_item(&mut self) -> Result<Option<Item>, RecordingError> {
         loop {
-            if let Some(item) = self.pending.pop_front() {
-                return Ok(Some(item));
+            match self.pending.pop_front() {
+                Some(Queued::Item(item)) => return Ok(Some(item)),
+                Some(Queued::Frame {
+                    seq,
+                    device_ns,
+                    host_ns,
+                    start,
+                    len,
+                }) => {
+                    let mut bytes = self.spare.pop().unwrap_or_default();
+                    bytes.clear();
+                    bytes.extend_from_slice(&self.content[start..start + len]);
+                    return Ok(Some(Item::Frame(RawFrame {
+                        seq,
+                        device_ns,
+                        host_ns,
+                        bytes,
+                    })));
+                }
+                None => {}
             }
             if self.done {
                 return Ok(None);
@@ -298,12 +334,10 @@ impl<R: Read> RecordingReader<R> {
             return Ok(());
         }
         let want = len.min(cap) as usize;
-        let mut body = std::mem::take(&mut self.body);
-        body.clear();
-        body.resize(want, 0);
-        let result = self.read_record(start, opcode, len, &mut body);
-        self.body = body;
-        result
+        // A fresh buffer per record (and per chunk below): a chunk is megabytes, and a large
+        // buffer freed goes back to the OS, where one kept would hold the peak memory up.
+        let mut body = vec![0u8; want];
+        self.read_record(start, opcode, len, &mut body)
     }
 
     /// Reads the body of a record whose header [`RecordingReader::step`] read into `body`
@@ -372,9 +406,14 @@ impl<R: Read> RecordingReader<R> {
         }
         let data = &data[..header.compressed_size as usize];
         let size = header.uncompressed_size as usize;
-        let mut content = std::mem::take(&mut self.content);
+        // Nothing is queued from the previous chunk any more (chunks are read only once the
+        // queue is empty): free it before decoding the next.
+        self.content = Vec::new();
+        let mut content = Vec::new();
         let decode_error = self.decompress_whole(&header.compression, data, size, &mut content);
+        self.chunk = (content.as_ptr() as usize, content.len());
         self.check_chunk(start, &content, decode_error, &header, corrupt);
+        self.chunk = (0, 0);
         self.content = content;
         Ok(())
     }
@@ -534,25 +573,44 @@ impl<R: Read> RecordingReader<R> {
                     ));
                     return;
                 }
-                let mut bytes = self.spare.pop().unwrap_or_default();
-                bytes.clear();
-                bytes.extend_from_slice(data);
-                self.pending.push_back(Item::Frame(RawFrame {
-                    seq: u64::from(h.sequence),
-                    device_ns: h.publish_time,
-                    host_ns: h.log_time,
-                    bytes,
-                }));
+                let (seq, device_ns, host_ns) = (u64::from(h.sequence), h.publish_time, h.log_time);
+                // A frame inside the chunk held in `content` stays there until handed out
+                // (the chunk is only replaced once everything queued from it is gone);
+                // anything else is copied now.
+                let at = (data.as_ptr() as usize).wrapping_sub(self.chunk.0);
+                if self.chunk.1 > 0 && at < self.chunk.1 && data.len() <= self.chunk.1 - at {
+                    self.pending.push_back(Queued::Frame {
+                        seq,
+                        device_ns,
+                        host_ns,
+                        start: at,
+                        len: data.len(),
+                    });
+                } else {
+                    let mut bytes = self.spare.pop().unwrap_or_default();
+                    bytes.clear();
+                    bytes.extend_from_slice(data);
+                    self.pending.push_back(Queued::Item(Item::Frame(RawFrame {
+                        seq,
+                        device_ns,
+                        host_ns,
+                        bytes,
+                    })));
+                }
             }
             Kind::Truth => match serde_json::from_slice::<Truth>(data) {
-                Ok(t) => self.pending.push_back(Item::Truth(Box::new(t))),
+                Ok(t) => self
+                    .pending
+                    .push_back(Queued::Item(Item::Truth(Box::new(t)))),
                 Err(e) => self
                     .report
                     .warnings
                     .push(format!("truth for frame {} is malformed: {e}", h.sequence)),
             },
             Kind::State => match std::str::from_utf8(data) {
-                Ok(s) => self.pending.push_back(Item::State(s.to_string())),
+                Ok(s) => self
+                    .pending
+                    .push_back(Queued::Item(Item::State(s.to_string()))),
                 Err(_) => self
                     .report
                     .warnings

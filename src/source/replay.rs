@@ -36,6 +36,11 @@ type Pending = (crate::frame::RawFrame, Option<Box<crate::recording::Truth>>);
 /// Messages read ahead, in file order.
 const READ_AHEAD: usize = 24;
 
+/// Frame buffers on their way back to the reader. In a steady replay each frame taken frees
+/// one for the next frame read, so a few suffice; a deeper queue would only hold idle memory
+/// while the reader decodes a chunk.
+const RECYCLE: usize = 4;
+
 enum Read {
     Item(Item),
     /// The end of one pass over the file, with the damage the reader met.
@@ -155,9 +160,9 @@ impl ReplaySource {
             paced: options.realtime,
         };
         let (tx, rx) = bounded(READ_AHEAD);
-        // Room for every buffer that can be in flight (read ahead, plus a chunk's worth the
-        // reader holds): a full channel only means a buffer is dropped, never a wait.
-        let (recycle, recycled) = bounded(READ_AHEAD + 64);
+        // A full channel only means a buffer is dropped (and a later frame allocated), never
+        // a wait.
+        let (recycle, recycled) = bounded(RECYCLE);
         let p = path.to_path_buf();
         let import = import.clone();
         std::thread::Builder::new()
