@@ -55,11 +55,7 @@ impl BinaryImage {
         );
         let mut sixty_fours = row.chunks_exact(64);
         for (word, c) in bits.iter_mut().zip(&mut sixty_fours) {
-            let mut w = 0u64;
-            for (k, eight) in c.chunks_exact(8).enumerate() {
-                w |= pack8(u64::from_le_bytes(eight.try_into().expect("8 bytes"))) << (8 * k);
-            }
-            *word = w;
+            *word = pack64(c.try_into().expect("64 bytes"));
         }
         let rest = sixty_fours.remainder();
         if let Some(last) = bits.last_mut().filter(|_| !rest.is_empty()) {
@@ -168,6 +164,34 @@ impl BinaryImage {
     pub(crate) fn padded(&self) -> &[u8] {
         &self.data
     }
+}
+
+/// Sixty-four bytes that are each 0 or 1 as one word (byte `i` to bit `i`): with SSE2, shifting
+/// each byte's bit up to its top bit and `pmovmskb`, sixteen bytes at a time.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn pack64(bytes: &[u8; 64]) -> u64 {
+    use safe_arch::{load_unaligned_m128i, move_mask_i8_m128i, shl_imm_u16_m128i};
+    let mut w = 0u64;
+    for (k, sixteen) in bytes.chunks_exact(16).enumerate() {
+        let v = load_unaligned_m128i(sixteen.try_into().expect("16 bytes"));
+        // Within each 16-bit lane both bytes' bit 0 move to their bit 7; bytes are 0 or 1, so
+        // nothing else reaches a top bit.
+        let m = move_mask_i8_m128i(shl_imm_u16_m128i::<7>(v)) as u32 as u64;
+        w |= m << (16 * k);
+    }
+    w
+}
+
+/// [`pack64`] without SIMD: eight bytes per multiply.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn pack64(bytes: &[u8; 64]) -> u64 {
+    let mut w = 0u64;
+    for (k, eight) in bytes.chunks_exact(8).enumerate() {
+        w |= pack8(u64::from_le_bytes(eight.try_into().expect("8 bytes"))) << (8 * k);
+    }
+    w
 }
 
 /// Words of 64 bits for a row of `width` pixels.
