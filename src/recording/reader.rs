@@ -146,6 +146,10 @@ enum Queued {
     },
 }
 
+/// Largest chunk decoded in one call into a buffer of the size its header claims (the
+/// streaming decoder grows its buffer as data actually decodes).
+const BULK_LIMIT: usize = 64 << 20;
+
 /// Longest top-level record read into memory; anything claiming more is treated as damage.
 const MAX_RECORD: u64 = 1 << 32;
 /// Largest decompressed chunk accepted (inflink writes at most 64 frames, about 20 MB).
@@ -418,9 +422,11 @@ impl<R: Read> RecordingReader<R> {
         Ok(())
     }
 
-    /// Decompresses a chunk that should decode whole into `content`: zstd straight into the
-    /// reused buffer with a reused context; anything else, or zstd data that does not decode
-    /// in one go, the streaming way (which keeps what decodes before damage).
+    /// Decompresses a chunk that should decode whole into `content`: zstd in one call with the
+    /// reader's one context, straight into a buffer of the size the header gives (up to
+    /// [`BULK_LIMIT`]: a damaged header must not make it reserve a gigabyte); anything else,
+    /// or zstd data that does not decode in one go, the streaming way (which keeps what decodes
+    /// before damage).
     fn decompress_whole(
         &mut self,
         compression: &str,
@@ -429,7 +435,7 @@ impl<R: Read> RecordingReader<R> {
         content: &mut Vec<u8>,
     ) -> Option<String> {
         content.clear();
-        if compression == "zstd" {
+        if compression == "zstd" && size <= BULK_LIMIT {
             content.reserve(size);
             if self.zstd.is_none() {
                 self.zstd = zstd::bulk::Decompressor::new().ok();
