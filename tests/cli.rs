@@ -428,6 +428,8 @@ fn replay_prints_one_state_per_frame_and_a_summary_against_truth() {
         err.contains("30 states from 30 frames") && err.contains("against truth (30 frames)"),
         "{err}"
     );
+    // The bend recording has no contact: no error figures over an empty set (no "NaN").
+    assert!(!err.contains("NaN"), "{err}");
     let (ok, out, err) = crate::util::run(&["replay", rec.to_str().unwrap(), "--quiet", "--json"]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();

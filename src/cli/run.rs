@@ -156,14 +156,20 @@ impl RunSummary {
                 t.ee_max * 1e3
             );
             if t.contacts > 0 || t.false_alarms > 0 {
+                // Errors exist only over detected contacts: with none, say so rather than NaN.
+                let errors = if t.detected > 0 {
+                    format!(
+                        "location error {:.1} mm, direction {:.1} deg",
+                        t.location * 1e3,
+                        t.direction.to_degrees()
+                    )
+                } else {
+                    "no contact detected to measure errors on".to_string()
+                };
                 let _ = writeln!(
                     s,
-                    "  contacts: {}/{} detected, {} false alarms; location error {:.1} mm, direction {:.1} deg",
-                    t.detected,
-                    t.contacts,
-                    t.false_alarms,
-                    t.location * 1e3,
-                    t.direction.to_degrees()
+                    "  contacts: {}/{} detected, {} false alarms; {errors}",
+                    t.detected, t.contacts, t.false_alarms,
                 );
             }
         }
