@@ -4,7 +4,7 @@
 use inflink::frame::RawFrame;
 use inflink::recording::import::camera_capture::{CameraCaptureOptions, write_camera_capture};
 use inflink::recording::import::usbmon::{
-    EINPROGRESS, EventKind, EventOut, LINKTYPE_USB_LINUX, PcapOptions, TransferType, UsbAddress,
+    EINPROGRESS, EventKind, LINKTYPE_USB_LINUX, PcapOptions, TransferType, UsbAddress, UsbEvent,
     UsbmonWriter,
 };
 use inflink::recording::import::{FileKind, FrameFile, ImportOptions, Input, ModeSpec, open_input};
@@ -655,7 +655,7 @@ fn a_usbmon_writer_event_carries_what_was_given() {
         },
     )
     .unwrap();
-    w.write(&EventOut {
+    let e = UsbEvent {
         id: 1,
         kind: EventKind::Submit,
         transfer: TransferType::Interrupt,
@@ -664,10 +664,10 @@ fn a_usbmon_writer_event_carries_what_was_given() {
         setup: None,
         status: EINPROGRESS,
         urb_len: 8,
+        data_len: data.len() as u32,
         data: &data,
-        ts_ns: 5_000,
-    })
-    .unwrap();
+    };
+    w.write(&e, 5_000).unwrap();
     let bytes = w.finish().unwrap();
     // 24-byte file header, 16-byte record header, 48-byte usbmon header, 3 data bytes, at
     // libpcap's offsets (pcap/pcap.h, pcap/usb.h).

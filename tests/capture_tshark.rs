@@ -14,7 +14,7 @@ use inflink::recording::RecordingReader;
 use inflink::recording::import::ImportOptions;
 use inflink::recording::import::camera_capture::{CameraCaptureOptions, write_camera_capture};
 use inflink::recording::import::usbmon::{
-    EINPROGRESS, EventKind, EventOut, PcapOptions, TransferType, UsbAddress, UsbmonWriter,
+    EINPROGRESS, EventKind, PcapOptions, TransferType, UsbAddress, UsbEvent, UsbmonWriter,
 };
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -66,8 +66,11 @@ fn complaints(file: &Path) -> String {
     )
 }
 
+/// An event and its time (nanoseconds since the Unix epoch), as the writer takes them.
+type Timed = (UsbEvent<'static>, u64);
+
 /// A sample of every kind of event the importer reads.
-fn sample_events() -> Vec<EventOut<'static>> {
+fn sample_events() -> Vec<Timed> {
     const DESCRIPTOR: &[u8] = &[
         18, 1, 0, 2, 0xef, 2, 1, 64, 0x82, 0xf1, 3, 0, 0, 1, 1, 2, 0, 1,
     ];
@@ -75,8 +78,9 @@ fn sample_events() -> Vec<EventOut<'static>> {
     const OUT: &[u8] = &[1, 2, 3, 4, 5, 6, 7, 8];
     let a = UsbAddress { bus: 3, device: 7 };
     let b = UsbAddress { bus: 1, device: 12 };
-    let ev =
-        |id, kind, transfer, endpoint, address, setup, status, urb_len, data, ts_ns| EventOut {
+    let ev = |id, kind, transfer, endpoint, address, setup, status, urb_len, data, ts_ns| {
+        let data: &'static [u8] = data;
+        let e = UsbEvent {
             id,
             kind,
             transfer,
@@ -85,9 +89,11 @@ fn sample_events() -> Vec<EventOut<'static>> {
             setup,
             status,
             urb_len,
+            data_len: data.len() as u32,
             data,
-            ts_ns,
         };
+        (e, ts_ns)
+    };
     let t = 1_765_000_000_123_456_789u64;
     vec![
         ev(
@@ -189,10 +195,10 @@ fn sample_events() -> Vec<EventOut<'static>> {
     ]
 }
 
-fn write_events(path: &Path, options: PcapOptions, events: &[EventOut<'_>]) {
+fn write_events(path: &Path, options: PcapOptions, events: &[Timed]) {
     let mut w = UsbmonWriter::new(Vec::new(), options).unwrap();
-    for e in events {
-        w.write(e).unwrap();
+    for (e, ts_ns) in events {
+        w.write(e, *ts_ns).unwrap();
     }
     std::fs::write(path, w.finish().unwrap()).unwrap();
 }
@@ -239,7 +245,7 @@ fn tshark_dissects_every_written_layout_as_the_events_given() {
             ],
         );
         assert_eq!(rows.len(), events.len(), "{}", path.display());
-        for (row, e) in rows.iter().zip(&events) {
+        for (row, (e, ts_ns)) in rows.iter().zip(&events) {
             let kind = match e.kind {
                 EventKind::Submit => "'S'",
                 EventKind::Complete => "'C'",
@@ -259,11 +265,11 @@ fn tshark_dissects_every_written_layout_as_the_events_given() {
             ];
             assert_eq!(&row[..10], &want[..], "{} event {e:?}", path.display());
             // Time to the file's resolution.
-            let secs = e.ts_ns / 1_000_000_000;
+            let secs = ts_ns / 1_000_000_000;
             let frac = if nanos {
-                format!("{:09}", e.ts_ns % 1_000_000_000)
+                format!("{:09}", ts_ns % 1_000_000_000)
             } else {
-                format!("{:06}000", (e.ts_ns % 1_000_000_000) / 1000)
+                format!("{:06}000", (ts_ns % 1_000_000_000) / 1000)
             };
             assert_eq!(row[10], format!("{secs}.{frac}"), "{}", path.display());
         }
@@ -349,7 +355,7 @@ fn small_captures() -> (Vec<u8>, Vec<u8>) {
             (EventKind::Submit, EINPROGRESS, &[][..]),
             (EventKind::Complete, 0, &data[..]),
         ] {
-            w.write(&EventOut {
+            let e = UsbEvent {
                 id: 0x500 + k,
                 kind,
                 transfer: TransferType::Bulk,
@@ -358,10 +364,10 @@ fn small_captures() -> (Vec<u8>, Vec<u8>) {
                 setup: None,
                 status,
                 urb_len: 64,
+                data_len: d.len() as u32,
                 data: d,
-                ts_ns: t,
-            })
-            .unwrap();
+            };
+            w.write(&e, t).unwrap();
         }
     }
     (cam.bytes(), w.finish().unwrap())

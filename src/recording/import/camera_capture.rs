@@ -11,7 +11,7 @@
 
 use super::FrameFile;
 use super::usbmon::{
-    EINPROGRESS, EventKind, EventOut, PcapOptions, TransferType, UsbAddress, UsbmonWriter,
+    EINPROGRESS, EventKind, PcapOptions, TransferType, UsbAddress, UsbEvent, UsbmonWriter,
 };
 use crate::frame::PixelLayout;
 use crate::recording::{Item, RecordingError};
@@ -199,18 +199,18 @@ impl<W: Write> CameraWriter<W> {
     ///
     /// # Errors
     /// The write's error.
-    pub fn control(
+    pub fn control<'a>(
         &mut self,
         setup: [u8; 8],
-        out: &[u8],
-        back: &[u8],
+        out: &'a [u8],
+        back: &'a [u8],
         (t, done): (u64, u64),
     ) -> std::io::Result<()> {
         let id = self.tag();
         let length = u16::from_le_bytes([setup[6], setup[7]]);
         let device_to_host = setup[0] & 0x80 != 0;
         let address = self.options.address;
-        let ev = |kind, setup, status, urb_len, data, ts_ns| EventOut {
+        let ev = |kind, setup, status, urb_len, data: &'a [u8]| UsbEvent {
             id,
             kind,
             transfer: TransferType::Control,
@@ -219,25 +219,21 @@ impl<W: Write> CameraWriter<W> {
             setup,
             status,
             urb_len,
+            data_len: data.len() as u32,
             data,
-            ts_ns,
         };
         let asked = u32::from(length);
-        self.w.write(&ev(
-            EventKind::Submit,
-            Some(setup),
-            EINPROGRESS,
-            asked,
-            out,
+        self.w.write(
+            &ev(EventKind::Submit, Some(setup), EINPROGRESS, asked, out),
             t,
-        ))?;
+        )?;
         let moved = if device_to_host {
             back.len()
         } else {
             out.len()
         } as u32;
         self.w
-            .write(&ev(EventKind::Complete, None, 0, moved, back, done))
+            .write(&ev(EventKind::Complete, None, 0, moved, back), done)
     }
 
     /// The enumeration and negotiation of a camera of `vid:pid` streaming `width x height`
@@ -308,15 +304,15 @@ impl<W: Write> CameraWriter<W> {
         for k in 0..self.urbs.len() {
             let id = self.urbs[k];
             let len = self.options.transfer_size;
-            self.w.write(&bulk_event(
+            let e = bulk_event(
                 self.options.address,
                 id,
                 EventKind::Submit,
                 EINPROGRESS,
                 len,
                 &[],
-                t,
-            ))?;
+            );
+            self.w.write(&e, t)?;
         }
         Ok(())
     }
@@ -339,25 +335,11 @@ impl<W: Write> CameraWriter<W> {
         };
         self.next_urb = (self.next_urb + 1) % self.urbs.len();
         let address = self.options.address;
-        self.w.write(&bulk_event(
-            address,
-            id,
-            EventKind::Complete,
-            status,
-            urb_len,
-            data,
-            t,
-        ))?;
+        let done = bulk_event(address, id, EventKind::Complete, status, urb_len, data);
+        self.w.write(&done, t)?;
         let len = self.options.transfer_size;
-        self.w.write(&bulk_event(
-            address,
-            id,
-            EventKind::Submit,
-            EINPROGRESS,
-            len,
-            &[],
-            t,
-        ))
+        let again = bulk_event(address, id, EventKind::Submit, EINPROGRESS, len, &[]);
+        self.w.write(&again, t)
     }
 
     /// The transfers in which the camera sends `frame` stamped `pts` (the FID toggles from
@@ -402,9 +384,8 @@ fn bulk_event(
     status: i32,
     urb_len: u32,
     data: &[u8],
-    ts_ns: u64,
-) -> EventOut<'_> {
-    EventOut {
+) -> UsbEvent<'_> {
+    UsbEvent {
         id,
         kind,
         transfer: TransferType::Bulk,
@@ -413,8 +394,8 @@ fn bulk_event(
         setup: None,
         status,
         urb_len,
+        data_len: data.len() as u32,
         data,
-        ts_ns,
     }
 }
 

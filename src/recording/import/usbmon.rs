@@ -264,31 +264,6 @@ impl Default for PcapOptions {
     }
 }
 
-/// An event to write: [`UsbEvent`]'s fields, and the time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct EventOut<'a> {
-    /// The URB's tag.
-    pub id: u64,
-    /// Submit, complete or error.
-    pub kind: EventKind,
-    /// Transfer type.
-    pub transfer: TransferType,
-    /// Endpoint address, bit 7 for IN.
-    pub endpoint: u8,
-    /// The device.
-    pub address: UsbAddress,
-    /// Setup packet (control submissions).
-    pub setup: Option<[u8; 8]>,
-    /// Status.
-    pub status: i32,
-    /// Bytes asked for or transferred.
-    pub urb_len: u32,
-    /// Data in the record.
-    pub data: &'a [u8],
-    /// Event time, nanoseconds since the Unix epoch.
-    pub ts_ns: u64,
-}
-
 /// Writes usbmon events as a classic pcap file.
 #[derive(Debug)]
 pub struct UsbmonWriter<W: Write> {
@@ -338,11 +313,13 @@ impl<W: Write> UsbmonWriter<W> {
         self.events
     }
 
-    /// Writes one event.
+    /// Writes one event at `ts_ns` (nanoseconds since the Unix epoch), with `e.data` as the
+    /// record's data (`e.data_len` is not consulted: the record holds what it is given, cut
+    /// to the snap length).
     ///
     /// # Errors
     /// The write's error.
-    pub fn write(&mut self, e: &EventOut<'_>) -> io::Result<()> {
+    pub fn write(&mut self, e: &UsbEvent<'_>, ts_ns: u64) -> io::Result<()> {
         let be = self.options.big_endian;
         let r = &mut self.record;
         r.clear();
@@ -362,9 +339,9 @@ impl<W: Write> UsbmonWriter<W> {
         } else {
             b'>'
         });
-        let secs = e.ts_ns / 1_000_000_000;
+        let secs = ts_ns / 1_000_000_000;
         put_u64(r, secs, be);
-        put_u32(r, ((e.ts_ns % 1_000_000_000) / 1000) as u32, be);
+        put_u32(r, ((ts_ns % 1_000_000_000) / 1000) as u32, be);
         put_u32(r, e.status as u32, be);
         put_u32(r, e.urb_len, be);
         put_u32(r, e.data.len() as u32, be);
@@ -378,9 +355,9 @@ impl<W: Write> UsbmonWriter<W> {
         r.extend_from_slice(e.data);
         let mut rec = Vec::with_capacity(16);
         let frac = if self.options.nanos {
-            e.ts_ns % 1_000_000_000
+            ts_ns % 1_000_000_000
         } else {
-            (e.ts_ns % 1_000_000_000) / 1000
+            (ts_ns % 1_000_000_000) / 1000
         };
         let kept = r.len().min(self.options.snaplen as usize);
         put_u32(&mut rec, secs as u32, be);
@@ -420,8 +397,10 @@ mod tests {
     use super::*;
     use crate::recording::import::capture::PacketReader;
 
-    fn event(data: &[u8]) -> EventOut<'_> {
-        EventOut {
+    const TS_NS: u64 = 1_700_000_000_123_456_789;
+
+    fn event(data: &[u8]) -> UsbEvent<'_> {
+        UsbEvent {
             id: 0xffff_8881_2345_6780,
             kind: EventKind::Complete,
             transfer: TransferType::Bulk,
@@ -430,8 +409,8 @@ mod tests {
             setup: None,
             status: 0,
             urb_len: data.len() as u32,
+            data_len: data.len() as u32,
             data,
-            ts_ns: 1_700_000_000_123_456_789,
         }
     }
 
@@ -448,7 +427,7 @@ mod tests {
                         ..PcapOptions::default()
                     };
                     let mut w = UsbmonWriter::new(Vec::new(), options).unwrap();
-                    w.write(&event(&data)).unwrap();
+                    w.write(&event(&data), TS_NS).unwrap();
                     let bytes = w.finish().unwrap();
                     let mut r = PacketReader::new(std::io::Cursor::new(bytes)).unwrap();
                     let p = r.next_packet().unwrap().expect("one packet");
