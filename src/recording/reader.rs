@@ -285,9 +285,7 @@ impl<R: Read> RecordingReader<R> {
                     start,
                     len,
                 }) => {
-                    let mut bytes = self.spare.pop().unwrap_or_default();
-                    bytes.clear();
-                    bytes.extend_from_slice(&self.content[start..start + len]);
+                    let bytes = copy_frame(&mut self.spare, &self.content[start..start + len]);
                     return Ok(Some(Item::Frame(RawFrame {
                         seq,
                         device_ns,
@@ -448,7 +446,7 @@ impl<R: Read> RecordingReader<R> {
             content.clear();
         }
         let (decoded, error) = decompress(compression, data, size);
-        content.extend_from_slice(&decoded);
+        *content = decoded;
         error
     }
 
@@ -593,14 +591,11 @@ impl<R: Read> RecordingReader<R> {
                         len: data.len(),
                     });
                 } else {
-                    let mut bytes = self.spare.pop().unwrap_or_default();
-                    bytes.clear();
-                    bytes.extend_from_slice(data);
                     self.pending.push_back(Queued::Item(Item::Frame(RawFrame {
                         seq,
                         device_ns,
                         host_ns,
-                        bytes,
+                        bytes: copy_frame(&mut self.spare, data),
                     })));
                 }
             }
@@ -634,6 +629,15 @@ impl<R: Read> RecordingReader<R> {
         self.offset += n as u64;
         Ok(n)
     }
+}
+
+/// A frame's bytes in a buffer handed back earlier (see [`RecordingReader::recycle`]), or a new
+/// one when none is left.
+fn copy_frame(spare: &mut Vec<Vec<u8>>, data: &[u8]) -> Vec<u8> {
+    let mut bytes = spare.pop().unwrap_or_default();
+    bytes.clear();
+    bytes.extend_from_slice(data);
+    bytes
 }
 
 /// Reads until `buf` is full or the stream ends; returns the bytes read.

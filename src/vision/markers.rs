@@ -231,8 +231,7 @@ impl Identifier {
         let boundaries = tracer.boundaries();
         let fg = tracer.foreground().components();
         let bg = tracer.background().components();
-        // Polygon moments only for the boundaries that become features; the chain walk needs
-        // only the area each encloses, which the trace measured.
+        // Polygon moments, summed by the trace, for the boundaries that become features.
         let poly = |i: usize| Features::of(&boundaries[i].moments());
         let big = |c: &Component| c.area() >= MIN_REGION;
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();

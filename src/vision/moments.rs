@@ -33,6 +33,50 @@ pub struct Principal {
     pub angle2: f64,
 }
 
+/// Green's-theorem sums of a pixel polygon in exact integer arithmetic, edge by edge (before
+/// the divisions by 2, 6, 6, 12, 24, 12 that make `m00, m10, m01, m20, m11, m02`).
+///
+/// Sums modulo 2^64: wrapping adds and multiplies are exact in that ring, and each final sum is
+/// a polygon integral bounded by 24 * area * width * height < 2^63 for images up to 2^14
+/// pixels a side, so it comes out exact even where a partial sum or a term overflowed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct PolygonSums([i64; 6]);
+
+impl PolygonSums {
+    /// Adds the edge from `(x0, y0)` to `(x1, y1)`.
+    #[inline(always)]
+    pub(crate) fn add_edge(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64)) {
+        let c = x0.wrapping_mul(y1).wrapping_sub(x1.wrapping_mul(y0));
+        let (sx, sy) = (x0 + x1, y0 + y1);
+        let a = &mut self.0;
+        a[0] = a[0].wrapping_add(c);
+        a[1] = a[1].wrapping_add(c.wrapping_mul(sx));
+        a[2] = a[2].wrapping_add(c.wrapping_mul(sy));
+        a[3] = a[3].wrapping_add(c.wrapping_mul(x0 * sx + x1 * x1));
+        a[4] = a[4].wrapping_add(c.wrapping_mul(x0 * (sy + y0) + x1 * (sy + y1)));
+        a[5] = a[5].wrapping_add(c.wrapping_mul(y0 * sy + y1 * y1));
+    }
+
+    /// Twice the polygon's signed area.
+    pub(crate) fn area2(&self) -> i64 {
+        self.0[0]
+    }
+
+    /// The moments (positive area whichever way the polygon runs).
+    pub(crate) fn moments(&self) -> Moments {
+        let a = &self.0;
+        let s = if a[0] < 0 { -1.0 } else { 1.0 };
+        Moments {
+            m00: s * a[0] as f64 / 2.0,
+            m10: s * a[1] as f64 / 6.0,
+            m01: s * a[2] as f64 / 6.0,
+            m20: s * a[3] as f64 / 12.0,
+            m11: s * a[4] as f64 / 24.0,
+            m02: s * a[5] as f64 / 12.0,
+        }
+    }
+}
+
 impl Moments {
     /// Moments of a pixel set from its sums.
     pub fn from_sums(n: u64, sx: u64, sy: u64, sxx: u64, sxy: u64, syy: u64) -> Self {
@@ -59,40 +103,14 @@ impl Moments {
         let Some(&last) = points.last() else {
             return Self::default();
         };
-        // Sums modulo 2^64: wrapping adds and multiplies are exact in that ring, and each
-        // final sum is a polygon integral bounded by 24 * area * width * height < 2^63 for
-        // images up to 2^14 pixels a side, so it comes out exact even where a partial sum or a
-        // term overflowed.
-        let (mut a00, mut a10, mut a01, mut a20, mut a11, mut a02) =
-            (0i64, 0i64, 0i64, 0i64, 0i64, 0i64);
-        let (mut xp, mut yp) = (i64::from(last.0), i64::from(last.1));
+        let mut sums = PolygonSums::default();
+        let mut prev = (i64::from(last.0), i64::from(last.1));
         for &(x, y) in points {
-            let (x, y) = (i64::from(x), i64::from(y));
-            let dxy = xp.wrapping_mul(y).wrapping_sub(x.wrapping_mul(yp));
-            let (sx, sy) = (xp + x, yp + y);
-            a00 = a00.wrapping_add(dxy);
-            a10 = a10.wrapping_add(dxy.wrapping_mul(sx));
-            a01 = a01.wrapping_add(dxy.wrapping_mul(sy));
-            a20 = a20.wrapping_add(dxy.wrapping_mul(xp * sx + x * x));
-            a11 = a11.wrapping_add(dxy.wrapping_mul(xp * (sy + yp) + x * (sy + y)));
-            a02 = a02.wrapping_add(dxy.wrapping_mul(yp * sy + y * y));
-            (xp, yp) = (x, y);
+            let here = (i64::from(x), i64::from(y));
+            sums.add_edge(prev, here);
+            prev = here;
         }
-        Self::from_polygon_sums([a00, a10, a01, a20, a11, a02])
-    }
-
-    /// Moments from the exact integer Green's-theorem sums of a pixel polygon, in the order
-    /// `m00, m10, m01, m20, m11, m02` (before the divisions by 2, 6, 6, 12, 24, 12).
-    pub(crate) fn from_polygon_sums(a: [i64; 6]) -> Self {
-        let s = if a[0] < 0 { -1.0 } else { 1.0 };
-        Self {
-            m00: s * a[0] as f64 / 2.0,
-            m10: s * a[1] as f64 / 6.0,
-            m01: s * a[2] as f64 / 6.0,
-            m20: s * a[3] as f64 / 12.0,
-            m11: s * a[4] as f64 / 24.0,
-            m02: s * a[5] as f64 / 12.0,
-        }
+        sums.moments()
     }
 
     fn of_path(points: impl ExactSizeIterator<Item = (f64, f64)> + Clone) -> Self {

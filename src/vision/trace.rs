@@ -16,7 +16,7 @@
 
 use super::binary::BinaryImage;
 use super::label::{Connectivity, Labeller};
-use super::moments::Moments;
+use super::moments::{Moments, PolygonSums};
 
 /// Clockwise on screen, starting west: W, NW, N, NE, E, SE, S, SW.
 const DIRS: [(i32, i32); 8] = [
@@ -60,7 +60,7 @@ impl Boundary {
     /// Area of the polygon through the boundary's pixel centres (the `m00` of
     /// [`crate::vision::Moments::of_pixel_polygon`] of its points).
     pub fn area(&self) -> f64 {
-        self.sums.0[0].unsigned_abs() as f64 / 2.0
+        self.sums.area2().unsigned_abs() as f64 / 2.0
     }
 
     /// Moments of the polygon through the boundary's pixel centres, summed during the trace:
@@ -275,32 +275,6 @@ fn code(px: &[u8], stride: usize, c: usize) -> usize {
     three(px, c - stride - 1) | three(px, c - 1) << 3 | three(px, c + stride - 1) << 6
 }
 
-/// Green's-theorem sums of a traced boundary's polygon, in exact wrapping integer arithmetic:
-/// the same sums as [`Moments::of_pixel_polygon`] over the boundary's points.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-struct PolygonSums([i64; 6]);
-
-impl PolygonSums {
-    /// Adds the edge from `(x, y)` by one step `(dx, dy)`.
-    #[inline(always)]
-    fn add_step(&mut self, x: i64, y: i64, dx: i64, dy: i64) {
-        let (x1, y1) = (x + dx, y + dy);
-        let c = x.wrapping_mul(dy).wrapping_sub(y.wrapping_mul(dx));
-        let (sx, sy) = (x + x1, y + y1);
-        let a = &mut self.0;
-        a[0] = a[0].wrapping_add(c);
-        a[1] = a[1].wrapping_add(c.wrapping_mul(sx));
-        a[2] = a[2].wrapping_add(c.wrapping_mul(sy));
-        a[3] = a[3].wrapping_add(c.wrapping_mul(x * sx + x1 * x1));
-        a[4] = a[4].wrapping_add(c.wrapping_mul(x * (sy + y) + x1 * (sy + y1)));
-        a[5] = a[5].wrapping_add(c.wrapping_mul(y * sy + y1 * y1));
-    }
-
-    fn moments(&self) -> Moments {
-        Moments::from_polygon_sums(self.0)
-    }
-}
-
 /// Traces one boundary from `start`, whose background neighbour in direction `back` is where
 /// the trace comes from; appends the points and returns the polygon's sums.
 fn trace_one(
@@ -331,12 +305,11 @@ fn trace_one(
     loop {
         c = c.wrapping_add_signed(offset[d]);
         let (dx, dy) = DIRS[d];
-        let (dx, dy) = (i64::from(dx), i64::from(dy));
+        let next = (x + i64::from(dx), y + i64::from(dy));
         // The moments ride along: the loop is bound by the latency of finding the next pixel
         // (load, table, offset), and these sums are independent of it.
-        sums.add_step(x, y, dx, dy);
-        x += dx;
-        y += dy;
+        sums.add_edge((x, y), next);
+        (x, y) = next;
         // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
         // never says "isolated" here; the mask keeps the index in range regardless.
         d = usize::from(NEXT[BACK[d] << 9 | code(px, stride, c)]) & 7;
