@@ -207,6 +207,27 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             r.time_s
         );
     }
+    outln!("");
+    outln!(
+        "{:<12} {:>13} {:>12} {:>14} {:>15}",
+        "by place",
+        "contact at",
+        "found",
+        "location (m)",
+        "direction (deg)"
+    );
+    for r in &contact_rows {
+        for p in &r.spans {
+            outln!(
+                "{:<12} {:>13} {:>12} {:>14} {:>15}",
+                r.method,
+                format!("{:.1}-{:.1} m", p.from_m, p.to_m),
+                format!("{}/{}", p.found, p.contacts),
+                or_dash(p.location_m, &|v| format!("{v:.4e}")),
+                or_dash(p.direction_rad, &|v| format!("{:.2}", v.to_degrees())),
+            );
+        }
+    }
     Ok(())
 }
 

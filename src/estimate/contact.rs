@@ -96,6 +96,16 @@ fn boundaries<'a>(
         })
 }
 
+/// One boundary's residual in one eye, for the direction of a contact.
+#[derive(Debug, Clone, Copy)]
+struct Residual {
+    id: usize,
+    /// Measured minus expected eccentricity (2) and centroid (2).
+    r: [f64; 4],
+    /// The boundary's training scatter of eccentricity and centroid.
+    sigma: [f64; 2],
+}
+
 /// Which rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Rule {
@@ -126,9 +136,9 @@ pub struct ContactRule {
 pub struct ContactScratch {
     profile: Vec<(f64, f64, usize, usize)>,
     combined: Vec<(f64, f64, usize, usize)>,
-    /// inflink's rule: each boundary's residual (boundary id, residual, eccentricity scatter),
-    /// every eye's, kept for the direction of the peak.
-    residuals: Vec<(usize, [f64; 4], f64)>,
+    /// inflink's rule: each boundary's residual, every eye's, kept for the direction of the
+    /// peak.
+    residuals: Vec<Residual>,
 }
 
 impl ContactScratch {
@@ -210,44 +220,9 @@ impl ContactRule {
                 (e.strength, f.truth.contact.present)
             })
             .collect();
-        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let positives = scored.iter().filter(|s| s.1).count();
-        // Threshold below element k: everything from k on is called a contact.
-        let (mut best, mut best_k) = (0usize, 0usize);
-        let mut neg_below = 0;
-        let mut pos_below = 0;
-        for k in 0..=scored.len() {
-            let right = neg_below + (positives - pos_below);
-            if right > best {
-                (best, best_k) = (right, k);
-            }
-            if let Some(s) = scored.get(k) {
-                if s.1 {
-                    pos_below += 1;
-                } else {
-                    neg_below += 1;
-                }
-            }
-        }
-        out.threshold = match (
-            best_k.checked_sub(1).map(|k| scored[k].0),
-            scored.get(best_k),
-        ) {
-            (Some(a), Some(b)) => 0.5 * (a + b.0),
-            (None, Some(b)) => b.0 - 1e-9,
-            (Some(a), None) => a + 1e-9,
-            (None, None) => 0.0,
-        };
-        let above: Vec<f64> = scored
-            .iter()
-            .filter(|s| s.0 > out.threshold)
-            .map(|s| s.0 - out.threshold)
-            .collect();
-        out.spread = if above.is_empty() {
-            1.0
-        } else {
-            (above.iter().sum::<f64>() / above.len() as f64).max(1e-12)
-        };
+        let (threshold, spread) = best_threshold(&mut scored);
+        // Where calling nothing is as right as any threshold, nothing is ever called.
+        (out.threshold, out.spread) = (threshold.unwrap_or(f64::MAX), spread);
         out
     }
 
@@ -276,8 +251,12 @@ impl ContactRule {
                             continue;
                         };
                         let r = model.residual(&regressors(curve, s), &targets(f, eye));
-                        sc.residuals.push((id, r, model.sigma[0]));
-                        (r[0] / model.sigma[0]).hypot(r[1] / model.sigma[1])
+                        sc.residuals.push(Residual {
+                            id,
+                            r,
+                            sigma: model.sigma,
+                        });
+                        model.strength(&r)
                     }
                 };
                 sc.profile.push((s, strength, e, id));
@@ -368,17 +347,16 @@ impl ContactRule {
     /// inflink's direction at boundary `id`: in each eye that sees it, the axis along which the
     /// residual flattens the edge, on the side away from the residual centroid shift; the eyes'
     /// unit vectors averaged, weighted by their residuals.
-    fn residual_direction(residuals: &[(usize, [f64; 4], f64)], id: usize) -> Option<f64> {
+    fn residual_direction(residuals: &[Residual], id: usize) -> Option<f64> {
         let (mut sx, mut sy) = (0.0, 0.0);
-        for (_, r, sigma) in residuals.iter().filter(|r| r.0 == id) {
+        for p in residuals.iter().filter(|p| p.id == id) {
             // Residual eccentricity (cos 2a, sin 2a) * size with `a` the axis it stretches:
             // the flattening (minor) axis is a + pi/2, in square-pixel image angles.
-            let mut theta = 0.5 * r[1].atan2(r[0]) + PI / 2.0;
-            let shift = (r[2], r[3]);
-            if (theta.cos() * shift.0 + theta.sin() * shift.1) > 0.0 {
+            let mut theta = 0.5 * p.r[1].atan2(p.r[0]) + PI / 2.0;
+            if theta.cos() * p.r[2] + theta.sin() * p.r[3] > 0.0 {
                 theta += PI;
             }
-            let w = r[0].hypot(r[1]) / sigma.max(1e-12);
+            let w = p.r[0].hypot(p.r[1]) / p.sigma[0];
             // Image angle (towards +v, down) to link azimuth (towards +y, up).
             sx += w * (-theta).cos();
             sy += w * (-theta).sin();
@@ -410,6 +388,49 @@ impl ContactRule {
         // Image angle (towards +v, down) to link azimuth (towards +y, up).
         Some((-theta).rem_euclid(TAU))
     }
+}
+
+/// The threshold on `scored` `(strength, is a contact)` that makes the most right decisions
+/// (`None` when calling nothing a contact is as right), and the mean margin of the strengths
+/// above it, for the confidence.
+fn best_threshold(scored: &mut [(f64, bool)]) -> (Option<f64>, f64) {
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let positives = scored.iter().filter(|s| s.1).count();
+    let negatives = scored.len() - positives;
+    // Threshold below element k: everything from k on is called a contact.
+    let (mut best, mut best_k) = (negatives, scored.len());
+    let (mut neg_below, mut pos_below) = (0, 0);
+    for k in 0..=scored.len() {
+        let right = neg_below + (positives - pos_below);
+        if right > best {
+            (best, best_k) = (right, k);
+        }
+        if let Some(s) = scored.get(k) {
+            if s.1 {
+                pos_below += 1;
+            } else {
+                neg_below += 1;
+            }
+        }
+    }
+    let threshold = match (
+        best_k.checked_sub(1).map(|k| scored[k].0),
+        scored.get(best_k),
+    ) {
+        _ if best_k == scored.len() => None,
+        (Some(a), Some(b)) => Some(0.5 * (a + b.0)),
+        (None, Some(b)) => Some(b.0 - 1e-9),
+        _ => None,
+    };
+    let above: Vec<f64> = threshold
+        .map(|t| scored.iter().filter(|s| s.0 > t).map(|s| s.0 - t).collect())
+        .unwrap_or_default();
+    let spread = if above.is_empty() {
+        1.0
+    } else {
+        (above.iter().sum::<f64>() / above.len() as f64).max(1e-12)
+    };
+    (threshold, spread)
 }
 
 /// Regressors of a boundary's shape: 1, the estimated deflection at its arc length, its
@@ -499,6 +520,13 @@ impl ShapeModel {
         Some(m)
     }
 
+    /// How far a residual is from what the training frames without contact showed: the
+    /// eccentricity residual's size in units of its scatter. Both components share that
+    /// scatter, so a flattening along a diagonal counts as much as one along an image axis.
+    fn strength(&self, r: &[f64; TARGETS]) -> f64 {
+        r[0].hypot(r[1]) / self.sigma[0]
+    }
+
     /// Measured minus expected targets.
     fn residual(&self, x: &[f64; REGRESSORS], t: &[f64; TARGETS]) -> [f64; TARGETS] {
         let mut r = *t;
@@ -549,5 +577,48 @@ mod tests {
         assert!((r - (30.0f64 / 40.0).powi(2)).abs() < 1e-12);
         assert!((minor.sin().abs() - 1.0).abs() < 1e-12);
         assert!((angle_between(0.1, TAU - 0.1) - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_flattening_counts_the_same_in_every_direction() {
+        let m = ShapeModel {
+            coef: vec![0.0; TARGETS * REGRESSORS],
+            sigma: [0.01, 3.0],
+        };
+        // The same flattening along x, along a diagonal, along y: (cos 2a, sin 2a) * 0.05.
+        let along =
+            |a: f64| m.strength(&[0.05 * (2.0 * a).cos(), 0.05 * (2.0 * a).sin(), 0.0, 0.0]);
+        for a in [0.0, PI / 8.0, PI / 4.0, PI / 2.0] {
+            assert!((along(a) - 5.0).abs() < 1e-12, "{a}: {}", along(a));
+        }
+        // The centroid residual does not count: errors of the bending estimate move every
+        // centroid, and with it frames without contact raise more alarms.
+        assert_eq!(m.strength(&[0.0, 0.0, 4.0, 4.0]), 0.0);
+    }
+
+    #[test]
+    fn the_threshold_makes_the_most_right_decisions_or_calls_nothing() {
+        // Separable: the threshold falls between the classes, the margin is the mean above it.
+        let mut v = vec![(1.0, false), (4.0, true), (2.0, false), (6.0, true)];
+        let (t, spread) = best_threshold(&mut v);
+        assert_eq!(t, Some(3.0));
+        assert!((spread - 2.0).abs() < 1e-12);
+        // A contact weaker than two frames without: calling nothing is right 4 times in 5,
+        // more than any threshold.
+        let mut v = vec![
+            (1.0, false),
+            (2.0, false),
+            (3.0, true),
+            (5.0, false),
+            (4.0, false),
+        ];
+        let (t, _) = best_threshold(&mut v);
+        assert_eq!(t, None);
+        // Nothing to separate, or nothing at all.
+        assert_eq!(best_threshold(&mut [(1.0, false), (2.0, false)]).0, None);
+        assert_eq!(best_threshold(&mut []).0, None);
+        // All contacts: everything is called one.
+        let (t, _) = best_threshold(&mut [(1.0, true), (2.0, true)]);
+        assert!(t.is_some_and(|t| t < 1.0));
     }
 }

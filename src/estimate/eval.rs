@@ -90,6 +90,50 @@ mod tests {
     use crate::recording::truth::{ContactTruth, StationDeflection, Tip};
 
     #[test]
+    fn contact_rows_split_by_where_the_true_contact_is() {
+        use crate::estimate::contact::ContactEstimate;
+        let est = |detected, s, direction| ContactEstimate {
+            detected,
+            s,
+            direction,
+            confidence: 0.5,
+            strength: 1.0,
+        };
+        let at = |s, direction| ContactTruth {
+            present: true,
+            s: Some(s),
+            ring: None,
+            direction: Some(direction),
+            depth: Some(0.01),
+        };
+        let pairs = [
+            (est(true, 0.06, 0.1), at(0.05, 0.0)),
+            (est(false, 0.0, 0.0), at(0.07, 1.0)),
+            (est(true, 0.30, 3.0), at(0.35, 2.0)),
+            (est(true, 0.2, 0.0), ContactTruth::NONE),
+            (est(false, 0.0, 0.0), ContactTruth::NONE),
+        ];
+        let r = ContactRow::new("x", &pairs, &mut [1.0; 5]);
+        assert_eq!((r.contacts, r.false_alarms), (3, 1));
+        assert!((r.recall - 2.0 / 3.0).abs() < 1e-12 && (r.precision - 2.0 / 3.0).abs() < 1e-12);
+        // Spans without contacts (0.1 to 0.3 m) are left out.
+        let spans: Vec<_> = r
+            .spans
+            .iter()
+            .map(|p| (p.from_m, p.contacts, p.found))
+            .collect();
+        assert_eq!(spans, [(0.0, 2, 1), (0.3, 1, 1)]);
+        assert!((r.spans[0].location_m - 0.01).abs() < 1e-12);
+        assert!((r.spans[0].direction_rad - 0.1).abs() < 1e-12);
+        assert!((r.spans[1].location_m - 0.05).abs() < 1e-12);
+        assert!((r.spans[1].direction_rad - 1.0).abs() < 1e-12);
+        // Nothing found in a span: its errors are undefined, not zero.
+        let r = ContactRow::new("x", &pairs[1..2], &mut [1.0]);
+        assert_eq!((r.spans[0].contacts, r.spans[0].found), (1, 0));
+        assert!(r.spans[0].location_m.is_nan());
+    }
+
+    #[test]
     fn errors_of_a_known_offset() {
         let g = LinkGeometry::default();
         let truth = Truth {
@@ -147,6 +191,30 @@ pub struct ContactRow {
     pub recall: f64,
     /// Median time per frame, seconds.
     pub time_s: f64,
+    /// The same by where the true contact is, in spans of `1 / SPANS_PER_M` along the link from
+    /// the base (spans without contacts left out).
+    pub spans: Vec<ContactSpan>,
+}
+
+/// The spans of [`ContactRow::spans`] per metre (each 0.1 m long; counted in tenths, so that
+/// their ends print as 0.3, not 0.30000000000000004).
+pub const SPANS_PER_M: f64 = 10.0;
+
+/// Contacts found and their errors, for true contacts in one span of arc length.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ContactSpan {
+    /// Start of the span, metres from the base.
+    pub from_m: f64,
+    /// End of the span, metres.
+    pub to_m: f64,
+    /// Frames with a true contact in the span.
+    pub contacts: usize,
+    /// Of those, the ones reported.
+    pub found: usize,
+    /// Mean location error over those found, metres (NaN when none).
+    pub location_m: f64,
+    /// Mean direction error over those found, radians (NaN when none).
+    pub direction_rad: f64,
 }
 
 impl ContactRow {
@@ -178,8 +246,48 @@ impl ContactRow {
         } else {
             tp.len() as f64
         };
+        let span_of = |t: &crate::recording::truth::ContactTruth| {
+            t.s.map(|s| (s * SPANS_PER_M).floor().max(0.0) as usize)
+        };
+        let last = pairs
+            .iter()
+            .filter(|(_, t)| t.present)
+            .filter_map(|(_, t)| span_of(t))
+            .max();
+        let spans = (0..last.map_or(0, |l| l + 1))
+            .filter_map(|k| {
+                let inside: Vec<_> = pairs
+                    .iter()
+                    .filter(|(_, t)| t.present && span_of(t) == Some(k))
+                    .collect();
+                let found: Vec<_> = inside.iter().filter(|(e, _)| e.detected).collect();
+                let n = found.len() as f64;
+                (!inside.is_empty()).then(|| ContactSpan {
+                    from_m: k as f64 / SPANS_PER_M,
+                    to_m: (k + 1) as f64 / SPANS_PER_M,
+                    contacts: inside.len(),
+                    found: found.len(),
+                    location_m: found
+                        .iter()
+                        .map(|(e, t)| (e.s - t.s.unwrap_or(f64::NAN)).abs())
+                        .sum::<f64>()
+                        / n,
+                    direction_rad: found
+                        .iter()
+                        .map(|(e, t)| {
+                            super::contact::angle_between(
+                                e.direction,
+                                t.direction.unwrap_or(f64::NAN),
+                            )
+                        })
+                        .sum::<f64>()
+                        / n,
+                })
+            })
+            .collect();
         Self {
             method: method.to_string(),
+            spans,
             contacts: real,
             false_alarms: pairs
                 .iter()
