@@ -346,14 +346,22 @@ impl ContactRule {
 
     /// inflink's direction at boundary `id`: in each eye that sees it, the axis along which the
     /// residual flattens the edge, on the side away from the residual centroid shift; the eyes'
-    /// unit vectors averaged, weighted by their residuals.
+    /// unit vectors averaged, weighted by their residuals. The side is read from the shifts of
+    /// all eyes added (each in units of its scatter): a deep dent can hide the edge behind its
+    /// crest, which then sits nearer the camera, and that shifts the edge sideways in opposite
+    /// directions in the two eyes (a change of disparity, not of direction) by more than the
+    /// dent moves it; the sum cancels it.
     fn residual_direction(residuals: &[Residual], id: usize) -> Option<f64> {
+        let at = || residuals.iter().filter(|p| p.id == id);
+        let (hx, hy) = at().fold((0.0, 0.0), |(x, y), p| {
+            (x + p.r[2] / p.sigma[1], y + p.r[3] / p.sigma[1])
+        });
         let (mut sx, mut sy) = (0.0, 0.0);
-        for p in residuals.iter().filter(|p| p.id == id) {
+        for p in at() {
             // Residual eccentricity (cos 2a, sin 2a) * size with `a` the axis it stretches:
             // the flattening (minor) axis is a + pi/2, in square-pixel image angles.
             let mut theta = 0.5 * p.r[1].atan2(p.r[0]) + PI / 2.0;
-            if theta.cos() * p.r[2] + theta.sin() * p.r[3] > 0.0 {
+            if theta.cos() * hx + theta.sin() * hy > 0.0 {
                 theta += PI;
             }
             let w = p.r[0].hypot(p.r[1]) / p.sigma[0];
@@ -594,6 +602,26 @@ mod tests {
         // The centroid residual does not count: errors of the bending estimate move every
         // centroid, and with it frames without contact raise more alarms.
         assert_eq!(m.strength(&[0.0, 0.0, 4.0, 4.0]), 0.0);
+    }
+
+    #[test]
+    fn a_change_of_disparity_does_not_turn_the_direction() {
+        // A dent on the image's +x side flattens the edge along x and moves its centroid 2 px
+        // towards -x in both eyes; the edge also moved nearer the camera, which shifts it 5 px
+        // to +x in one eye and to -x in the other.
+        let eye = |disparity: f64| Residual {
+            id: 3,
+            r: [-0.05, 0.0, -2.0 + disparity, 0.0],
+            sigma: [0.01, 1.0],
+        };
+        let seen = [eye(5.0), eye(-5.0), Residual { id: 4, ..eye(40.0) }];
+        let d = ContactRule::residual_direction(&seen, 3).unwrap();
+        // Image +x is link azimuth 0.
+        assert!(angle_between(d, 0.0) < 1e-9, "{d}");
+        // One eye alone has only its own shift to go by.
+        let d = ContactRule::residual_direction(&seen[1..2], 3).unwrap();
+        assert!(angle_between(d, 0.0) < 1e-9, "{d}");
+        assert_eq!(ContactRule::residual_direction(&seen, 7), None);
     }
 
     #[test]
