@@ -1,8 +1,9 @@
 //! Scores against truth, as the paper's tables report them.
 
+use super::contact::{ContactEstimate, angle_between};
 use super::curve::Curve;
 use crate::geometry::LinkGeometry;
-use crate::recording::truth::Truth;
+use crate::recording::truth::{ContactTruth, Truth};
 use serde::Serialize;
 
 /// Errors of one frame's bending curve.
@@ -196,6 +197,22 @@ pub struct ContactRow {
     pub spans: Vec<ContactSpan>,
 }
 
+/// Mean distance along the link and mean angle between estimated and true contact, over
+/// `found` (NaN when it is empty).
+fn mean_errors(found: &[&(ContactEstimate, ContactTruth)]) -> (f64, f64) {
+    let n = found.len() as f64;
+    let (mut location, mut direction) = (0.0, 0.0);
+    for (e, t) in found {
+        location += (e.s - t.s.unwrap_or(f64::NAN)).abs();
+        direction += angle_between(e.direction, t.direction.unwrap_or(f64::NAN));
+    }
+    if found.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        (location / n, direction / n)
+    }
+}
+
 /// The spans of [`ContactRow::spans`] per metre (each 0.1 m long; counted in tenths, so that
 /// their ends print as 0.3, not 0.30000000000000004).
 pub const SPANS_PER_M: f64 = 10.0;
@@ -219,14 +236,7 @@ pub struct ContactSpan {
 
 impl ContactRow {
     /// The row from per-frame `(estimate, truth)` pairs and times.
-    pub fn new(
-        method: &str,
-        pairs: &[(
-            super::contact::ContactEstimate,
-            crate::recording::truth::ContactTruth,
-        )],
-        times: &mut [f64],
-    ) -> Self {
+    pub fn new(method: &str, pairs: &[(ContactEstimate, ContactTruth)], times: &mut [f64]) -> Self {
         let tp: Vec<_> = pairs
             .iter()
             .filter(|(e, t)| e.detected && t.present)
@@ -241,14 +251,7 @@ impl ContactRow {
                 a as f64 / b as f64
             }
         };
-        let n = if tp.is_empty() {
-            f64::NAN
-        } else {
-            tp.len() as f64
-        };
-        let span_of = |t: &crate::recording::truth::ContactTruth| {
-            t.s.map(|s| (s * SPANS_PER_M).floor().max(0.0) as usize)
-        };
+        let span_of = |t: &ContactTruth| t.s.map(|s| (s * SPANS_PER_M).floor().max(0.0) as usize);
         let last = pairs
             .iter()
             .filter(|(_, t)| t.present)
@@ -260,31 +263,19 @@ impl ContactRow {
                     .iter()
                     .filter(|(_, t)| t.present && span_of(t) == Some(k))
                     .collect();
-                let found: Vec<_> = inside.iter().filter(|(e, _)| e.detected).collect();
-                let n = found.len() as f64;
-                (!inside.is_empty()).then(|| ContactSpan {
+                let found: Vec<_> = inside.iter().copied().filter(|(e, _)| e.detected).collect();
+                let (location_m, direction_rad) = mean_errors(&found);
+                (!inside.is_empty()).then_some(ContactSpan {
                     from_m: k as f64 / SPANS_PER_M,
                     to_m: (k + 1) as f64 / SPANS_PER_M,
                     contacts: inside.len(),
                     found: found.len(),
-                    location_m: found
-                        .iter()
-                        .map(|(e, t)| (e.s - t.s.unwrap_or(f64::NAN)).abs())
-                        .sum::<f64>()
-                        / n,
-                    direction_rad: found
-                        .iter()
-                        .map(|(e, t)| {
-                            super::contact::angle_between(
-                                e.direction,
-                                t.direction.unwrap_or(f64::NAN),
-                            )
-                        })
-                        .sum::<f64>()
-                        / n,
+                    location_m,
+                    direction_rad,
                 })
             })
             .collect();
+        let (location_m, direction_rad) = mean_errors(&tp);
         Self {
             method: method.to_string(),
             spans,
@@ -293,18 +284,8 @@ impl ContactRow {
                 .iter()
                 .filter(|(e, t)| e.detected && !t.present)
                 .count(),
-            location_m: tp
-                .iter()
-                .map(|(e, t)| (e.s - t.s.unwrap_or(f64::NAN)).abs())
-                .sum::<f64>()
-                / n,
-            direction_rad: tp
-                .iter()
-                .map(|(e, t)| {
-                    super::contact::angle_between(e.direction, t.direction.unwrap_or(f64::NAN))
-                })
-                .sum::<f64>()
-                / n,
+            location_m,
+            direction_rad,
             precision: ratio(tp.len(), reported),
             recall: ratio(tp.len(), real),
             time_s: median(times),
