@@ -387,11 +387,22 @@ fn abuse_does_not_stop_the_daemon_serving_others() {
         let mut s = UnixStream::connect(&d.sock).unwrap();
         let _ = s.write_all(junk);
     }
+    // Five clients that take their greeting and then never read. A loaded daemon may not yet
+    // have seen the abusers above go, and refuse a newcomer while their slots are held: such a
+    // client is dropped and the connect tried again, so that five slots are surely taken.
     let mut idle = Vec::new();
-    for _ in 0..5 {
-        idle.push(UnixStream::connect(&d.sock).unwrap());
+    for _ in 0..200 {
+        if idle.len() == 5 {
+            break;
+        }
+        let mut c = Client::connect(&d.sock);
+        match c.next() {
+            Some(v) if v["class"] == "VERSION" => idle.push(c),
+            _ => std::thread::sleep(Duration::from_millis(20)),
+        }
     }
-    // Beyond the limit: told so, and closed.
+    assert_eq!(idle.len(), 5, "the abusers' slots were never freed");
+    // Beyond the limit of 8: at most three more fit, the others are told so, and closed.
     let mut extra = Vec::new();
     for _ in 0..6 {
         extra.push(Client::connect(&d.sock));
@@ -404,8 +415,8 @@ fn abuse_does_not_stop_the_daemon_serving_others() {
         })
         .count();
     assert!(
-        refused >= 1,
-        "clients over the limit are refused with a reason"
+        refused >= 3,
+        "clients over the limit are refused with a reason: {refused} of 6"
     );
     drop(extra);
     drop(idle);
