@@ -405,38 +405,35 @@ fn best_threshold(scored: &mut [(f64, bool)]) -> (Option<f64>, f64) {
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     let positives = scored.iter().filter(|s| s.1).count();
     let negatives = scored.len() - positives;
-    // Threshold below element k: everything from k on is called a contact.
-    let (mut best, mut best_k) = (negatives, scored.len());
+    // Threshold below element k: everything from k on is called a contact. Calling nothing
+    // (k = len) is right `negatives` times; a threshold must beat that.
+    let (mut best, mut best_k) = (negatives, None);
     let (mut neg_below, mut pos_below) = (0, 0);
-    for k in 0..=scored.len() {
+    for (k, &(_, contact)) in scored.iter().enumerate() {
         let right = neg_below + (positives - pos_below);
         if right > best {
-            (best, best_k) = (right, k);
+            (best, best_k) = (right, Some(k));
         }
-        if let Some(s) = scored.get(k) {
-            if s.1 {
-                pos_below += 1;
-            } else {
-                neg_below += 1;
-            }
+        if contact {
+            pos_below += 1;
+        } else {
+            neg_below += 1;
         }
     }
-    let threshold = match (
-        best_k.checked_sub(1).map(|k| scored[k].0),
-        scored.get(best_k),
-    ) {
-        _ if best_k == scored.len() => None,
-        (Some(a), Some(b)) => Some(0.5 * (a + b.0)),
-        (None, Some(b)) => Some(b.0 - 1e-9),
-        _ => None,
-    };
-    let above: Vec<f64> = threshold
-        .map(|t| scored.iter().filter(|s| s.0 > t).map(|s| s.0 - t).collect())
-        .unwrap_or_default();
-    let spread = if above.is_empty() {
+    let threshold = best_k.map(|k| match k.checked_sub(1) {
+        Some(j) => 0.5 * (scored[j].0 + scored[k].0),
+        None => scored[k].0 - 1e-9,
+    });
+    let (sum, n) = threshold.map_or((0.0, 0), |t| {
+        scored
+            .iter()
+            .filter(|s| s.0 > t)
+            .fold((0.0, 0), |(sum, n), s| (sum + (s.0 - t), n + 1))
+    });
+    let spread = if n == 0 {
         1.0
     } else {
-        (above.iter().sum::<f64>() / above.len() as f64).max(1e-12)
+        (sum / n as f64).max(1e-12)
     };
     (threshold, spread)
 }

@@ -92,7 +92,6 @@ mod tests {
 
     #[test]
     fn contact_rows_split_by_where_the_true_contact_is() {
-        use crate::estimate::contact::ContactEstimate;
         let est = |detected, s, direction| ContactEstimate {
             detected,
             s,
