@@ -17,7 +17,10 @@ use std::time::Instant;
 /// error: lateral distance at the tip), the 95th percentile of the per-frame RMSE, and the
 /// median time per frame from features to curve. Then one row per contact rule: true
 /// contacts, false alarms, mean location and direction error over the contacts detected,
-/// precision, recall and time per frame. Use recordings the model was not trained on (other
+/// precision, recall and time per frame; the direction error's median, how many directions
+/// were read on the wrong side (off by more than a right angle) and the mean of the others;
+/// and the contacts found and their errors by where the true contact is along the link, in
+/// 0.1 m spans. Use recordings the model was not trained on (other
 /// simulator seeds); models/README.md has the held-out sets of the default models.
 ///
 /// Examples:
@@ -205,6 +208,29 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             or_dash(r.precision, &|v| format!("{v:.3}")),
             or_dash(r.recall, &|v| format!("{v:.3}")),
             r.time_s
+        );
+    }
+    outln!("");
+    outln!(
+        "{:<12} {:>22} {:>15} {:>25}",
+        "direction",
+        "median error (deg)",
+        "reversed",
+        "mean, not reversed (deg)"
+    );
+    for r in &contact_rows {
+        outln!(
+            "{:<12} {:>22} {:>15} {:>25}",
+            r.method,
+            or_dash(r.direction_median_rad, &|v| format!(
+                "{:.2}",
+                v.to_degrees()
+            )),
+            format!("{}/{}", r.reversed, r.found),
+            or_dash(r.direction_unreversed_rad, &|v| format!(
+                "{:.2}",
+                v.to_degrees()
+            )),
         );
     }
     outln!("");

@@ -5,6 +5,7 @@ use super::curve::Curve;
 use crate::geometry::LinkGeometry;
 use crate::recording::truth::{ContactTruth, Truth};
 use serde::Serialize;
+use std::f64::consts::FRAC_PI_2;
 
 /// Errors of one frame's bending curve.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,6 +90,7 @@ mod tests {
     use super::*;
     use crate::estimate::curve::CurveKind;
     use crate::recording::truth::{ContactTruth, StationDeflection, Tip};
+    use std::f64::consts::TAU;
 
     #[test]
     fn contact_rows_split_by_where_the_true_contact_is() {
@@ -115,6 +117,11 @@ mod tests {
         ];
         let r = ContactRow::new("x", &pairs, &mut [1.0; 5]);
         assert_eq!((r.contacts, r.false_alarms), (3, 1));
+        // Directions off by 0.1 and 1.0 rad: neither reversed; the median is the lower of
+        // the two (nearest rank).
+        assert_eq!(r.reversed, 0);
+        assert!((r.direction_median_rad - 0.1).abs() < 1e-12);
+        assert!((r.direction_unreversed_rad - 0.55).abs() < 1e-12);
         assert!((r.recall - 2.0 / 3.0).abs() < 1e-12 && (r.precision - 2.0 / 3.0).abs() < 1e-12);
         // Spans without contacts (0.1 to 0.3 m) are left out.
         let spans: Vec<_> = r
@@ -131,6 +138,46 @@ mod tests {
         let r = ContactRow::new("x", &pairs[1..2], &mut [1.0]);
         assert_eq!((r.spans[0].contacts, r.spans[0].found), (1, 0));
         assert!(r.spans[0].location_m.is_nan());
+    }
+
+    #[test]
+    fn a_direction_read_on_the_wrong_side_is_counted_apart() {
+        let pair = |direction| {
+            let e = ContactEstimate {
+                detected: true,
+                s: 0.1,
+                direction,
+                confidence: 1.0,
+                strength: 2.0,
+            };
+            let t = ContactTruth {
+                present: true,
+                s: Some(0.1),
+                ring: None,
+                direction: Some(6.2),
+                depth: Some(0.01),
+            };
+            (e, t)
+        };
+        // Off by 0.1 (across 0 = 2 pi), by 3.0 (the other side) and by 0.3.
+        let pairs = [pair(0.0168), pair(3.2), pair(5.9)];
+        let r = ContactRow::new("x", &pairs, &mut [1.0; 3]);
+        assert_eq!((r.found, r.reversed), (3, 1));
+        let off = [(0.0168 - 6.2 + TAU), 3.0, 0.3];
+        assert!((r.direction_rad - off.iter().sum::<f64>() / 3.0).abs() < 1e-12);
+        assert!((r.direction_unreversed_rad - (off[0] + off[2]) / 2.0).abs() < 1e-12);
+        assert!((r.direction_median_rad - 0.3).abs() < 1e-12);
+        // None found: all undefined.
+        let none = [(
+            ContactEstimate {
+                detected: false,
+                ..pairs[0].0
+            },
+            pairs[0].1,
+        )];
+        let r = ContactRow::new("x", &none, &mut [1.0]);
+        assert_eq!(r.reversed, 0);
+        assert!(r.direction_median_rad.is_nan() && r.direction_unreversed_rad.is_nan());
     }
 
     #[test]
@@ -177,6 +224,8 @@ pub struct ContactRow {
     pub method: String,
     /// Frames with a true contact.
     pub contacts: usize,
+    /// Of those, the ones reported.
+    pub found: usize,
     /// Frames without contact where one was reported.
     pub false_alarms: usize,
     /// Mean distance along the link between estimated and true contact, over true contacts
@@ -185,6 +234,13 @@ pub struct ContactRow {
     pub location_m: f64,
     /// Mean angle between estimated and true direction over the same frames, radians.
     pub direction_rad: f64,
+    /// The median of those angles, radians.
+    pub direction_median_rad: f64,
+    /// Of the true contacts detected, those whose direction is off by more than a right angle:
+    /// the side of the flattened axis read wrong (the error is then near pi).
+    pub reversed: usize,
+    /// Mean angle over the others, radians: the error of the axis itself.
+    pub direction_unreversed_rad: f64,
     /// Reported contacts that were real.
     pub precision: f64,
     /// Real contacts that were reported.
@@ -275,10 +331,23 @@ impl ContactRow {
             })
             .collect();
         let (location_m, direction_rad) = mean_errors(&tp);
+        let mut angles: Vec<f64> = tp
+            .iter()
+            .map(|(e, t)| angle_between(e.direction, t.direction.unwrap_or(f64::NAN)))
+            .collect();
+        let unreversed: Vec<f64> = angles.iter().copied().filter(|&a| a <= FRAC_PI_2).collect();
         Self {
+            direction_median_rad: median(&mut angles),
+            reversed: angles.len() - unreversed.len(),
+            direction_unreversed_rad: if unreversed.is_empty() {
+                f64::NAN
+            } else {
+                unreversed.iter().sum::<f64>() / unreversed.len() as f64
+            },
             method: method.to_string(),
             spans,
             contacts: real,
+            found: tp.len(),
             false_alarms: pairs
                 .iter()
                 .filter(|(e, t)| e.detected && !t.present)
