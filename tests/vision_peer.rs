@@ -232,10 +232,10 @@ fn same_cycle(a: &[(u32, u32)], b: &[(u32, u32)]) -> bool {
 
 #[test]
 fn boundaries_match_opencv_contours_and_their_moments() {
-    use inflink::vision::{BoundaryKind, Moments, Tracer};
+    use inflink::vision::{BoundaryKind, Moments, ThirdMoments, Tracer};
     let files = region_files();
     let mut tracer = Tracer::new();
-    let mut matched = 0;
+    let (mut matched, mut thirds) = (0, 0);
     for name in files {
         let spec = json(&name);
         let (px, w, h) = gray(spec["file"].as_str().unwrap());
@@ -282,6 +282,25 @@ fn boundaries_match_opencv_contours_and_their_moments() {
                     cm[key]
                 );
             }
+            // Central third moments about the centroid. OpenCV forms them from raw moments
+            // (`m30 ~ area * x^3`), whose rounding is left over when they cancel to near
+            // nothing for a symmetric shape: compare on the scale of those raw moments, not
+            // relative to a value that may be ~0.
+            if let Some(centre) = m.centroid() {
+                let t = ThirdMoments::of_pixel_polygon(tracer.points(&ours[k]), centre);
+                let reach = centre.0.abs() + centre.1.abs() + m.m00.sqrt();
+                let scale = 1e-3 * m.m00 * reach.powi(3);
+                for (v, key) in [
+                    (t.mu30, "mu30"),
+                    (t.mu21, "mu21"),
+                    (t.mu12, "mu12"),
+                    (t.mu03, "mu03"),
+                ] {
+                    let cv = cm[key].as_f64().unwrap();
+                    assert!((v - cv).abs() <= 1e-9 * scale, "{name}: {key} {v} vs {cv}");
+                }
+                thirds += 1;
+            }
             matched += 1;
         }
         // Nesting: every hole's parent is the outer boundary of its own component.
@@ -290,5 +309,5 @@ fn boundaries_match_opencv_contours_and_their_moments() {
             assert!(p.kind == BoundaryKind::Outer && p.component == b.component);
         }
     }
-    assert!(matched >= 200, "{matched}");
+    assert!(matched >= 200 && thirds >= 100, "{matched} {thirds}");
 }

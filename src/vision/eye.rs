@@ -3,6 +3,7 @@
 use super::binary::BinaryImage;
 use super::clahe::Clahe;
 use super::markers::{EyeMarkers, Identifier, RingModel};
+use super::moments::ThirdMoments;
 use super::otsu::{histogram, otsu_threshold};
 use super::trace::Tracer;
 use crate::camera::EyeCalibration;
@@ -81,6 +82,21 @@ impl EyeProcessor {
     /// The Otsu threshold of the last frame.
     pub fn threshold(&self) -> u8 {
         self.threshold
+    }
+
+    /// Central third moments of edge `id` of the last frame (`2 r` the outer and `2 r + 1` the
+    /// inner edge of ring `r`, from 0), about the edge polygon's centroid, in image pixels;
+    /// `None` if that edge was not found. Computed on request from the traced points: only
+    /// the contact rule's peak edge needs them, and every edge's would cost a quarter of the
+    /// vision stage.
+    pub fn edge_third_moments(&self, id: usize) -> Option<ThirdMoments> {
+        let b = self.identifier.edge_boundary(id / 2, id % 2 == 1)?;
+        let boundary = self.tracer.boundaries().get(b)?;
+        let centre = boundary.moments().centroid()?;
+        Some(ThirdMoments::of_pixel_polygon(
+            self.tracer.points(boundary),
+            centre,
+        ))
     }
 
     /// The tracer holding the last frame's boundaries.

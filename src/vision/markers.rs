@@ -204,6 +204,8 @@ pub struct Identifier {
     opens: Vec<bool>,
     measured: Vec<f64>,
     candidates: Vec<(f64, CapObservation)>,
+    /// Per ring, the boundaries of its outer and inner edge in the last frame's trace.
+    edges: Vec<[Option<usize>; 2]>,
     out: EyeMarkers,
 }
 
@@ -224,6 +226,12 @@ impl Identifier {
         self.candidates.reserve(boundaries);
         self.out.rings.reserve(rings);
         self.out.cap.reserve(2);
+    }
+
+    /// The index among the tracer's boundaries of ring `ring`'s (from 0) outer or inner edge
+    /// in the last [`Identifier::identify`], if it found that edge.
+    pub fn edge_boundary(&self, ring: usize, inner: bool) -> Option<usize> {
+        self.edges.get(ring)?[usize::from(inner)]
     }
 
     /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
@@ -317,6 +325,8 @@ impl Identifier {
             }
         }
         let n = model.radii.len();
+        self.edges.clear();
+        self.edges.resize(n, [None; 2]);
         let rings = &mut self.out.rings;
         rings.clear();
         rings.extend((1..=n).map(|ring| RingObservation {
@@ -379,6 +389,7 @@ impl Identifier {
                 inner_edge: poly(inner),
                 gap: big(gap).then(|| Features::of(&gap.moments)).flatten(),
             };
+            self.edges[j] = [Some(h), Some(inner)];
         }
         // The ring just outside the chain, when it is cut by the border: the dark region the
         // starting light region sits in touches the edge, so only its inner edge is a boundary.
@@ -387,6 +398,7 @@ impl Identifier {
                 let ring = &mut rings[offset - 1];
                 ring.found = Found::Partial;
                 ring.inner_edge = poly(s);
+                self.edges[offset - 1][1] = Some(s);
                 let g = &fg[boundaries[s].component as usize - 1];
                 ring.gap = Features::of(&g.moments);
             }

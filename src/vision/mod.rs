@@ -26,7 +26,7 @@ pub use label::{Component, Connectivity, Labeller};
 pub use markers::{
     CapObservation, EyeMarkers, Features, Found, Identifier, RingModel, RingObservation,
 };
-pub use moments::{Moments, Principal};
+pub use moments::{Moments, Principal, ThirdMoments};
 pub use otsu::{histogram, otsu_threshold};
 pub use trace::{Boundary, BoundaryKind, Tracer};
 

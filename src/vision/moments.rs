@@ -1,4 +1,5 @@
-//! Area, centroid and second moments of a region, and its principal axes.
+//! Area, centroid and second moments of a region, its principal axes, and the third moments
+//! of a polygon.
 
 /// Raw moments up to second order: `m_pq = sum x^p y^q` over a region (image axes, pixel
 /// centres at integers), or the same integrals over a polygon (see [`Moments::of_polygon`]).
@@ -192,6 +193,82 @@ impl Moments {
     }
 }
 
+/// Central third moments of a polygon: `mu_pq = integral of (x - cx)^p (y - cy)^q` over its
+/// inside for `p + q = 3` (pixels^5), as OpenCV's `mu30`, `mu21`, `mu12`, `mu03`. Zero for a
+/// shape symmetric about its centroid; a circle flattened on one side has less of itself on
+/// that side, so `mu` along the direction towards the flat side is negative (see
+/// [`ThirdMoments::along`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ThirdMoments {
+    /// `mu30`.
+    pub mu30: f64,
+    /// `mu21`.
+    pub mu21: f64,
+    /// `mu12`.
+    pub mu12: f64,
+    /// `mu03`.
+    pub mu03: f64,
+}
+
+impl ThirdMoments {
+    /// The third moments about `centre` (the polygon's centroid, for central moments) of the
+    /// polygon through `points` (closed implicitly), by Green's theorem as OpenCV's contour
+    /// moments; positive area whichever way the polygon runs.
+    pub fn of_pixel_polygon(points: &[(u32, u32)], centre: (f64, f64)) -> Self {
+        let Some(&last) = points.last() else {
+            return Self::default();
+        };
+        // Coordinates about the centre keep the sums small, so that f64 loses nothing that
+        // matters (for a ring edge of radius 100 px, terms near 1e11 against sums near 1e12).
+        let at = |(x, y): (u32, u32)| (f64::from(x) - centre.0, f64::from(y) - centre.1);
+        let (mut a, mut m30, mut m21, mut m12, mut m03) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut x0, mut y0) = at(last);
+        for &p in points {
+            let (x1, y1) = at(p);
+            let c = x0 * y1 - x1 * y0;
+            a += c;
+            m30 += c * (x0 + x1) * (x0 * x0 + x1 * x1);
+            m03 += c * (y0 + y1) * (y0 * y0 + y1 * y1);
+            m21 += c
+                * (x0 * x0 * (3.0 * y0 + y1)
+                    + 2.0 * x0 * x1 * (y0 + y1)
+                    + x1 * x1 * (y0 + 3.0 * y1));
+            m12 += c
+                * (y0 * y0 * (3.0 * x0 + x1)
+                    + 2.0 * y0 * y1 * (x0 + x1)
+                    + y1 * y1 * (x0 + 3.0 * x1));
+            (x0, y0) = (x1, y1);
+        }
+        let s = if a < 0.0 { -1.0 } else { 1.0 };
+        Self {
+            mu30: s * m30 / 20.0,
+            mu21: s * m21 / 60.0,
+            mu12: s * m12 / 60.0,
+            mu03: s * m03 / 20.0,
+        }
+    }
+
+    /// The moments of the region stretched by `k` along `y` (`y' = k y`): `mu_pq` times
+    /// `k^(q + 1)`, as an area integral.
+    pub fn stretched_y(&self, k: f64) -> Self {
+        Self {
+            mu30: k * self.mu30,
+            mu21: k * k * self.mu21,
+            mu12: k * k * k * self.mu12,
+            mu03: k * k * k * k * self.mu03,
+        }
+    }
+
+    /// The third moment along the unit direction `(ux, uy)`: the integral of `((x - cx) ux +
+    /// (y - cy) uy)^3`.
+    pub fn along(&self, (ux, uy): (f64, f64)) -> f64 {
+        ux * ux * ux * self.mu30
+            + 3.0 * ux * ux * uy * self.mu21
+            + 3.0 * ux * uy * uy * self.mu12
+            + uy * uy * uy * self.mu03
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,6 +293,63 @@ mod tests {
         assert!(
             p.i1 > p.i2 && p.angle1.abs() < 1e-12 && (p.angle2.abs() - FRAC_PI_2).abs() < 1e-12
         );
+    }
+
+    /// The pixel polygon of a digital disc of radius `r` about `(cx, cy)` cut by the chord at
+    /// `x >= cx + cut` (its right side flattened): corners of its row runs, clockwise.
+    fn flattened_disc(cx: i64, cy: i64, r: i64, cut: i64) -> Vec<(u32, u32)> {
+        let half = |dy: i64| (((r * r - dy * dy) as f64).sqrt().floor() as i64).min(cut);
+        let (mut right, mut left) = (Vec::new(), Vec::new());
+        for dy in -r..=r {
+            let w = ((r * r - dy * dy) as f64).sqrt().floor() as i64;
+            right.push(((cx + half(dy)) as u32, (cy + dy) as u32));
+            left.push(((cx - w) as u32, (cy + dy) as u32));
+        }
+        left.reverse();
+        right.extend(left);
+        right
+    }
+
+    #[test]
+    fn third_moments_of_a_triangle_are_exact() {
+        // Right triangle (0,0), (6,0), (0,3) about its centroid (2, 1): a triangle's central
+        // third moments are A/30 times the sums over its vertices (about the centroid) of
+        // x^3, x^2 y, x y^2 and y^3.
+        let pts = [(0u32, 0u32), (6, 0), (0, 3)];
+        let t = ThirdMoments::of_pixel_polygon(&pts, (2.0, 1.0));
+        let v = [(-2.0f64, -1.0f64), (4.0, -1.0), (-2.0, 2.0)];
+        let area = 9.0;
+        let sum = |f: &dyn Fn((f64, f64)) -> f64| v.iter().map(|&p| f(p)).sum::<f64>();
+        let want30 = area / 30.0 * sum(&|(x, _)| x * x * x);
+        let want21 = area / 30.0 * sum(&|(x, y)| x * x * y);
+        let want12 = area / 30.0 * sum(&|(x, y)| x * y * y);
+        let want03 = area / 30.0 * sum(&|(_, y)| y * y * y);
+        assert!((t.mu30 - want30).abs() < 1e-9, "{} {want30}", t.mu30);
+        assert!((t.mu21 - want21).abs() < 1e-9, "{} {want21}", t.mu21);
+        assert!((t.mu12 - want12).abs() < 1e-9, "{} {want12}", t.mu12);
+        assert!((t.mu03 - want03).abs() < 1e-9, "{} {want03}", t.mu03);
+        // The other way round, the same.
+        let back = [(0u32, 3u32), (6, 0), (0, 0)];
+        assert_eq!(ThirdMoments::of_pixel_polygon(&back, (2.0, 1.0)), t);
+    }
+
+    #[test]
+    fn a_flat_side_shows_as_a_negative_third_moment_towards_it() {
+        let round = flattened_disc(100, 100, 40, 40);
+        let m = Moments::of_pixel_polygon(&round);
+        let t = ThirdMoments::of_pixel_polygon(&round, m.centroid().unwrap());
+        // A disc is symmetric: its third moments are small against a flattened one's.
+        let flat = flattened_disc(100, 100, 40, 30);
+        let mf = Moments::of_pixel_polygon(&flat);
+        let tf = ThirdMoments::of_pixel_polygon(&flat, mf.centroid().unwrap());
+        let towards = tf.along((1.0, 0.0));
+        assert!(towards < 0.0 && tf.along((-1.0, 0.0)) == -towards);
+        assert!(t.along((1.0, 0.0)).abs() < 0.05 * towards.abs());
+        // Symmetric about y = 100: nothing along y.
+        assert!(tf.along((0.0, 1.0)).abs() < 1e-6 * towards.abs());
+        // Stretching y by k multiplies the y-terms as the area integral does.
+        let s = tf.stretched_y(2.0);
+        assert_eq!((s.mu30, s.mu03), (2.0 * tf.mu30, 16.0 * tf.mu03));
     }
 
     #[test]

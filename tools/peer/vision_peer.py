@@ -42,7 +42,8 @@ Outputs:
   the foreground and of the complement with stats and raster moments (OpenCV; the complement
   also 4-connected, as complement_components_4, the dual that contour holes follow), the same regions
   from scikit-image (area, centroid, inertia eigenvalues, orientation), and OpenCV's contours
-  (RETR_CCOMP, CHAIN_APPROX_NONE) with hierarchy, polygon moments and signed area.
+  (RETR_CCOMP, CHAIN_APPROX_NONE) with hierarchy, polygon moments (central ones to third
+  order) and signed area.
 
 Every JSON records the OpenCV and scikit-image versions it was made with. Coordinates are
 [x, y] unless the field says otherwise (scikit-image's centroid is [row, col]).
@@ -220,6 +221,8 @@ def first_pixels(labels, n):
 
 
 MOMENT_KEYS = ["m00", "m10", "m01", "m20", "m11", "m02", "mu20", "mu11", "mu02"]
+# Contours also carry their central third moments (inflink computes them for ring edges).
+THIRD_KEYS = ["mu30", "mu21", "mu12", "mu03"]
 
 
 def cv_components(binary, connectivity=8):
@@ -269,7 +272,7 @@ def cv_contours(binary):
     hierarchy = hierarchy.reshape(-1, 4)
     for c, h in zip(contours, hierarchy):
         m = cv2.moments(c)
-        moments = {key: float(m[key]) for key in MOMENT_KEYS}
+        moments = {key: float(m[key]) for key in MOMENT_KEYS + THIRD_KEYS}
         moments["signed_area"] = float(cv2.contourArea(c, oriented=True))
         out.append({
             "points": c.reshape(-1, 2).tolist(),
