@@ -49,7 +49,8 @@ fn estimate(c: &mut Criterion) {
                 let f = &test.frames[k % test.frames.len()];
                 k += 1;
                 let w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-                black_box(contact.estimate(&cal.eyes, &f.eyes, g, &w.curve, &mut sc));
+                let third = |e, id| f.third_moments(e, id);
+                black_box(contact.estimate(&cal.eyes, &f.eyes, g, &w.curve, &third, &mut sc));
             })
         },
     );
@@ -66,7 +67,8 @@ fn estimate(c: &mut Criterion) {
                 let c = stereo
                     .net
                     .estimate(&stereo.mlp, &f.eyes, g, &mut scratch, &mut pts);
-                black_box(model.contact[0].estimate(&cal.eyes, &f.eyes, g, &c, &mut sc));
+                let third = |e, id| f.third_moments(e, id);
+                black_box(model.contact[0].estimate(&cal.eyes, &f.eyes, g, &c, &third, &mut sc));
             })
         },
     );

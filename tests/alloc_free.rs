@@ -228,8 +228,15 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
             *count += e.rings_used;
             for rule in &model.contact {
                 *count += usize::from(
-                    rule.estimate(&cal.eyes, &f.eyes, g, &e.curve, &mut sc)
-                        .detected,
+                    rule.estimate(
+                        &cal.eyes,
+                        &f.eyes,
+                        g,
+                        &e.curve,
+                        &|e, id| f.third_moments(e, id),
+                        &mut sc,
+                    )
+                    .detected,
                 );
             }
             for emp in &model.empirical {

@@ -209,7 +209,14 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
                     .estimate(&ds.calibration, &f.eyes, &ds.geometry, &mut buf)
                     .curve;
                 (
-                    rule.estimate(&ds.calibration.eyes, &f.eyes, &ds.geometry, &c, &mut sc),
+                    rule.estimate(
+                        &ds.calibration.eyes,
+                        &f.eyes,
+                        &ds.geometry,
+                        &c,
+                        &|e, id| f.third_moments(e, id),
+                        &mut sc,
+                    ),
                     f.truth.contact,
                 )
             })
@@ -238,4 +245,55 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
             "{e:?} vs {t:?}"
         );
     }
+}
+
+#[test]
+fn the_contact_rule_gets_the_same_third_moments_from_every_path() {
+    // The pipeline works an edge's third moments out on request from the eye's processor
+    // (the worker's for the second eye with --parallel-eyes); training and eval read them
+    // from the dataset, worked out at load time. All three must agree, frame by frame.
+    use inflink::estimate::model::default_model_path;
+    use inflink::pipeline::{Pipeline, Settings};
+    use inflink::source::{FrameSlot, Next, ReplayOptions, ReplaySource, Source};
+    let path = rec("stereo-contact.mcap");
+    let ds = Dataset::load(std::slice::from_ref(&path), None, &mut || {}).unwrap();
+    let mut src = ReplaySource::open(&path, ReplayOptions::default()).unwrap();
+    let h = src.info().header.clone();
+    let model = default_model_path(&h);
+    let mut pipelines: Vec<Pipeline> = [false, true]
+        .into_iter()
+        .map(|parallel_eyes| {
+            let settings = Settings {
+                parallel_eyes,
+                ..Settings::default()
+            };
+            Pipeline::new(&h, "replay", Model::load(&model).unwrap(), &model, settings).unwrap()
+        })
+        .collect();
+    let ids = 2 * ds.geometry.rings.len();
+    let (mut frames, mut found) = (0, 0);
+    let mut slot = FrameSlot::new(h.device.frame_bytes());
+    while src.next_frame(&mut slot).unwrap() == Next::Frame {
+        let f = &ds.frames[frames];
+        for p in &mut pipelines {
+            p.process(&slot).unwrap();
+        }
+        for e in 0..2 {
+            for id in 0..ids {
+                let want = f.third_moments(e, id);
+                found += usize::from(want.is_some());
+                for (k, p) in pipelines.iter().enumerate() {
+                    assert_eq!(
+                        p.edge_third_moments(e, id),
+                        want,
+                        "frame {frames} eye {e} edge {id} pipeline {k}"
+                    );
+                }
+            }
+        }
+        frames += 1;
+    }
+    assert_eq!(frames, ds.frames.len());
+    // Most edges of the near rings are seen in both eyes of every frame.
+    assert!(found > frames * 20, "{found} edges over {frames} frames");
 }

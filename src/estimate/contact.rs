@@ -13,16 +13,17 @@
 //!
 //! inflink's rule compares each boundary with what it would look like without contact under the
 //! bend the whole-link estimator sees: for each eye and boundary, the shape (the eccentricity
-//! vector of its moments in square pixels, `((mu20 - mu02), 2 mu11) / (mu20 + mu02)`) and the
-//! centroid are learned as quadratic functions of the estimated deflection and slope at the
-//! boundary's arc length, from training frames without contact. A dent shows as a residual
-//! eccentricity (the edge flattened along the contact direction) and a residual centroid shift
-//! away from it. The strength of a boundary is its residual in units of that boundary's
+//! vector of its moments in square pixels, `((mu20 - mu02), 2 mu11) / (mu20 + mu02)`, and its
+//! third moments over the area to the power 5/2) is learned as quadratic functions of the
+//! estimated deflection and slope at the boundary's arc length, from training frames without
+//! contact. A dent shows as a residual eccentricity (the edge flattened along the contact
+//! direction) and a residual third moment (less of the edge's inside on the flattened side).
+//! The strength of a boundary is its eccentricity residual in units of that boundary's
 //! training scatter; the contact sits at the peak of the strength profile, interpolated with a
 //! parabola through the peak and its neighbours (a contact between two rings dents both); its
-//! direction is the residual's flattening axis, on the side away from the centroid's residual
-//! shift; a contact is reported when the peak passes a threshold learned from the training
-//! data, with a confidence growing with the margin.
+//! direction is the residual's flattening axis, on the side where the residual third moment
+//! says the edge is flat; a contact is reported when the peak passes a threshold learned from
+//! the training data, with a confidence growing with the margin.
 
 use super::curve::Curve;
 use super::dataset::Dataset;
@@ -30,7 +31,7 @@ use super::paper::{Empirical, Variant};
 use super::whole::{Scratch, WholeLink};
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
-use crate::vision::{EyeMarkers, Features, Found};
+use crate::vision::{EyeMarkers, Features, Found, ThirdMoments};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
 
@@ -41,7 +42,8 @@ pub struct ContactEstimate {
     pub detected: bool,
     /// Arc length of the contact, metres.
     pub s: f64,
-    /// Azimuth of the outward normal at the contact, radians in `[0, 2 pi)`.
+    /// Azimuth of the outward normal at the contact, radians in `[0, 2 pi)` (0 for inflink's
+    /// rule when no contact is reported).
     pub direction: f64,
     /// How sure, in `[0, 1]`.
     pub confidence: f64,
@@ -100,9 +102,15 @@ fn boundaries<'a>(
 #[derive(Debug, Clone, Copy)]
 struct Residual {
     id: usize,
-    /// Measured minus expected eccentricity (2) and centroid (2).
-    r: [f64; 4],
-    /// The boundary's training scatter of eccentricity and centroid.
+    /// The eye, the boundary's arc length and its area in square pixels, to work out the
+    /// third-moment part of `r` for the peak boundary only.
+    eye: usize,
+    s: f64,
+    area: f64,
+    /// Measured minus expected targets (see [`targets`]); the third-moment part is filled
+    /// for the peak boundary only.
+    r: [f64; TARGETS],
+    /// The boundary's training scatter of eccentricity and of third moments.
     sigma: [f64; 2],
 }
 
@@ -189,9 +197,12 @@ impl ContactRule {
                 let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
                 for (e, m) in f.eyes.iter().enumerate() {
                     for (id, s, feat) in boundaries(m, g) {
+                        let Some(third) = f.third_moments(e, id) else {
+                            continue;
+                        };
                         rows[e][id].push((
                             regressors(&curve, s),
-                            targets(feat, &ds.calibration.eyes[e]),
+                            targets(feat, &ds.calibration.eyes[e], &third),
                         ));
                     }
                 }
@@ -216,7 +227,8 @@ impl ContactRule {
             .iter()
             .map(|f| {
                 let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
-                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &mut sc);
+                let third = |e, id| f.third_moments(e, id);
+                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &third, &mut sc);
                 (e.strength, f.truth.contact.present)
             })
             .collect();
@@ -228,13 +240,16 @@ impl ContactRule {
 
     /// The contact estimate for one frame.
     /// `curve` is the frame's bending estimate (inflink's rule compares each boundary with
-    /// its shape under that bend; the paper's ignores it).
+    /// its shape under that bend; the paper's ignores it). `third(eye, id)` gives the central
+    /// third moments of edge `id` in `eye` ([`crate::vision::EyeProcessor::edge_third_moments`]);
+    /// inflink's rule asks for those of the peak edge only, for the side of the direction.
     pub fn estimate(
         &self,
         cal: &[EyeCalibration],
         eyes: &[EyeMarkers],
         g: &LinkGeometry,
         curve: &Curve,
+        third: &dyn Fn(usize, usize) -> Option<ThirdMoments>,
         sc: &mut ContactScratch,
     ) -> ContactEstimate {
         sc.profile.clear();
@@ -250,9 +265,17 @@ impl ContactRule {
                         let Some(Some(model)) = self.shapes.get(e).and_then(|v| v.get(id)) else {
                             continue;
                         };
-                        let r = model.residual(&regressors(curve, s), &targets(f, eye));
+                        // The eccentricity part only: the third moments wait for the peak.
+                        let x = regressors(curve, s);
+                        let e2 = eccentricity(f, eye);
+                        let mut r = [0.0; TARGETS];
+                        r[0] = e2[0] - model.expected(0, &x);
+                        r[1] = e2[1] - model.expected(1, &x);
                         sc.residuals.push(Residual {
                             id,
+                            eye: e,
+                            s,
+                            area: f.area * eye.fx / eye.fy,
                             r,
                             sigma: model.sigma,
                         });
@@ -294,12 +317,18 @@ impl ContactRule {
             Rule::Paper => s_peak,
             Rule::Inflink => self.interpolate(e, s_peak, strength, &sc.profile),
         };
+        let detected = strength > self.threshold;
         let direction = match self.rule {
             Rule::Paper => self.direction(e, &cal[e], &eyes[e], g, id),
-            Rule::Inflink => Self::residual_direction(&sc.residuals, id),
+            // The third moments come from the edge's points: only worked out for a contact
+            // that is reported.
+            Rule::Inflink if detected => {
+                self.fill_third(cal, curve, third, &mut sc.residuals, id);
+                Self::residual_direction(&sc.residuals, id)
+            }
+            Rule::Inflink => None,
         }
         .unwrap_or(0.0);
-        let detected = strength > self.threshold;
         let confidence = if detected {
             1.0 - (-(strength - self.threshold) / self.spread).exp()
         } else {
@@ -344,24 +373,53 @@ impl ContactRule {
         v.clamp(sa, sb)
     }
 
+    /// Works out the third-moment part of the residuals of boundary `id` (zero where the
+    /// moments are not to be had).
+    fn fill_third(
+        &self,
+        cal: &[EyeCalibration],
+        curve: &Curve,
+        third: &dyn Fn(usize, usize) -> Option<ThirdMoments>,
+        residuals: &mut [Residual],
+        id: usize,
+    ) {
+        for p in residuals.iter_mut().filter(|p| p.id == id) {
+            let model = self.shapes.get(p.eye).and_then(|v| v.get(id));
+            let (Some(Some(model)), Some(t), Some(eye)) = (model, third(p.eye, id), cal.get(p.eye))
+            else {
+                p.r[2..].fill(0.0);
+                continue;
+            };
+            let x = regressors(curve, p.s);
+            let measured = third_targets(&t, p.area, eye.fx / eye.fy);
+            for (j, m) in measured.iter().enumerate() {
+                p.r[2 + j] = m - model.expected(2 + j, &x);
+            }
+        }
+    }
+
     /// inflink's direction at boundary `id`: in each eye that sees it, the axis along which the
-    /// residual flattens the edge, on the side away from the residual centroid shift; the eyes'
-    /// unit vectors averaged, weighted by their residuals. The side is read from the shifts of
-    /// all eyes added (each in units of its scatter): a deep dent can hide the edge behind its
-    /// crest, which then sits nearer the camera, and that shifts the edge sideways in opposite
-    /// directions in the two eyes (a change of disparity, not of direction) by more than the
-    /// dent moves it; the sum cancels it.
+    /// residual flattens the edge, on the side where the residual third moments of all eyes,
+    /// added in units of their scatter, say the edge is flat; the eyes' unit vectors averaged,
+    /// weighted by their residuals.
+    ///
+    /// The third moment is the edge's own shape, independent of where the edge is. Model
+    /// version 2 took the side from the residual centroid shift (away from the dent), measured
+    /// against where the bend estimate puts the edge: that carries the estimate's error, and a
+    /// deep dent that hides the edge behind its crest shifts the edge sideways in opposite
+    /// directions in the two eyes (a change of disparity) by more than the dent moves it. On
+    /// the training contacts the third moment read the side wrong 6 times in 291 and the
+    /// centroid 17 times (the two added: 13).
     fn residual_direction(residuals: &[Residual], id: usize) -> Option<f64> {
         let at = || residuals.iter().filter(|p| p.id == id);
-        let (hx, hy) = at().fold((0.0, 0.0), |(x, y), p| {
-            (x + p.r[2] / p.sigma[1], y + p.r[3] / p.sigma[1])
-        });
+        // Negative when the edge is flat on the side of image direction `u`.
+        let skew = |u: (f64, f64)| at().map(|p| third_along(&p.r, u) / p.sigma[1]).sum::<f64>();
         let (mut sx, mut sy) = (0.0, 0.0);
         for p in at() {
             // Residual eccentricity (cos 2a, sin 2a) * size with `a` the axis it stretches:
             // the flattening (minor) axis is a + pi/2, in square-pixel image angles.
             let mut theta = 0.5 * p.r[1].atan2(p.r[0]) + PI / 2.0;
-            if theta.cos() * hx + theta.sin() * hy > 0.0 {
+            if skew((theta.cos(), theta.sin())) > 0.0 {
                 theta += PI;
             }
             let w = p.r[0].hypot(p.r[1]) / p.sigma[0];
@@ -441,8 +499,19 @@ fn best_threshold(scored: &mut [(f64, bool)]) -> (Option<f64>, f64) {
 /// Regressors of a boundary's shape: 1, the estimated deflection at its arc length, its
 /// slope, and their squares and products.
 const REGRESSORS: usize = 10;
-/// Targets: eccentricity vector (2) and centroid in square pixels (2).
-const TARGETS: usize = 4;
+/// Targets: eccentricity vector (2) and scale-free third moments in square pixels (4).
+const TARGETS: usize = 6;
+
+/// The third moment along the image direction `u` of a residual's third-moment targets.
+fn third_along(r: &[f64; TARGETS], u: (f64, f64)) -> f64 {
+    ThirdMoments {
+        mu30: r[2],
+        mu21: r[3],
+        mu12: r[4],
+        mu03: r[5],
+    }
+    .along(u)
+}
 
 fn regressors(curve: &Curve, s: f64) -> [f64; REGRESSORS] {
     let h = 1e-3;
@@ -455,16 +524,26 @@ fn regressors(curve: &Curve, s: f64) -> [f64; REGRESSORS] {
     [1.0, x, y, dx, dy, x * x, y * y, x * y, x * dx, y * dy]
 }
 
-fn targets(f: &Features, eye: &EyeCalibration) -> [f64; TARGETS] {
+fn targets(f: &Features, eye: &EyeCalibration, third: &ThirdMoments) -> [f64; TARGETS] {
     let k = eye.fx / eye.fy;
+    let e = eccentricity(f, eye);
+    let m = third_targets(third, k * f.area, k);
+    [e[0], e[1], m[0], m[1], m[2], m[3]]
+}
+
+/// The eccentricity vector of a boundary in square pixels.
+fn eccentricity(f: &Features, eye: &EyeCalibration) -> [f64; 2] {
     let (a, b, d) = unbinned_moments(f, eye);
     let t = (a + d).max(1e-12);
-    [
-        (a - d) / t,
-        2.0 * b / t,
-        f.centroid_px.0,
-        k * f.centroid_px.1,
-    ]
+    [(a - d) / t, 2.0 * b / t]
+}
+
+/// Third moments (in image pixels) as targets: in square pixels (`y` stretched by `k`) and
+/// scale-free, over the area (in square pixels) to the power 5/2.
+fn third_targets(t: &ThirdMoments, area: f64, k: f64) -> [f64; 4] {
+    let m = t.stretched_y(k);
+    let s = area.max(1e-12).powf(2.5);
+    [m.mu30 / s, m.mu21 / s, m.mu12 / s, m.mu03 / s]
 }
 
 /// One training observation of a boundary: regressors and targets.
@@ -476,7 +555,7 @@ type ShapeRow = ([f64; REGRESSORS], [f64; TARGETS]);
 pub struct ShapeModel {
     /// Coefficients, `TARGETS` rows of `REGRESSORS`.
     pub coef: Vec<f64>,
-    /// Root mean square residual of the eccentricity components, and of the centroid.
+    /// Root mean square residual of the eccentricity components, and of the third moments.
     pub sigma: [f64; 2],
 }
 
@@ -509,18 +588,18 @@ impl ShapeModel {
         }
         let mut m = Self {
             coef,
-            sigma: [1.0, 1.0],
+            sigma: [1.0; 2],
         };
-        let (mut se, mut sc) = (0.0, 0.0);
+        let (mut se, mut s3) = (0.0, 0.0);
         for (x, t) in rows {
             let r = m.residual(x, t);
             se += r[0] * r[0] + r[1] * r[1];
-            sc += r[2] * r[2] + r[3] * r[3];
+            s3 += r[2..].iter().map(|v| v * v).sum::<f64>();
         }
         let n = rows.len() as f64;
         m.sigma = [
             (se / (2.0 * n)).sqrt().max(1e-9),
-            (sc / (2.0 * n)).sqrt().max(1e-9),
+            (s3 / (4.0 * n)).sqrt().max(1e-12),
         ];
         Some(m)
     }
@@ -536,10 +615,15 @@ impl ShapeModel {
     fn residual(&self, x: &[f64; REGRESSORS], t: &[f64; TARGETS]) -> [f64; TARGETS] {
         let mut r = *t;
         for (k, v) in r.iter_mut().enumerate() {
-            let c = &self.coef[k * REGRESSORS..(k + 1) * REGRESSORS];
-            *v -= c.iter().zip(x).map(|(c, x)| c * x).sum::<f64>();
+            *v -= self.expected(k, x);
         }
         r
+    }
+
+    /// The expected value of target `k` under regressors `x`.
+    fn expected(&self, k: usize, x: &[f64; REGRESSORS]) -> f64 {
+        let c = &self.coef[k * REGRESSORS..(k + 1) * REGRESSORS];
+        c.iter().zip(x).map(|(c, x)| c * x).sum()
     }
 }
 
@@ -591,34 +675,67 @@ mod tests {
             sigma: [0.01, 3.0],
         };
         // The same flattening along x, along a diagonal, along y: (cos 2a, sin 2a) * 0.05.
-        let along =
-            |a: f64| m.strength(&[0.05 * (2.0 * a).cos(), 0.05 * (2.0 * a).sin(), 0.0, 0.0]);
+        let along = |a: f64| {
+            let mut r = [0.0; TARGETS];
+            r[..2].copy_from_slice(&[0.05 * (2.0 * a).cos(), 0.05 * (2.0 * a).sin()]);
+            m.strength(&r)
+        };
         for a in [0.0, PI / 8.0, PI / 4.0, PI / 2.0] {
             assert!((along(a) - 5.0).abs() < 1e-12, "{a}: {}", along(a));
         }
-        // The centroid residual does not count: errors of the bending estimate move every
-        // centroid, and with it frames without contact raise more alarms.
-        assert_eq!(m.strength(&[0.0, 0.0, 4.0, 4.0]), 0.0);
+        // The third moments do not count: they only tell the side.
+        assert_eq!(m.strength(&[0.0, 0.0, 4.0, 4.0, 4.0, 4.0]), 0.0);
     }
 
     #[test]
-    fn a_change_of_disparity_does_not_turn_the_direction() {
-        // A dent on the image's +x side flattens the edge along x and moves its centroid 2 px
-        // towards -x in both eyes; the edge also moved nearer the camera, which shifts it 5 px
-        // to +x in one eye and to -x in the other.
-        let eye = |disparity: f64| Residual {
-            id: 3,
-            r: [-0.05, 0.0, -2.0 + disparity, 0.0],
-            sigma: [0.01, 1.0],
+    fn the_side_of_a_direction_is_where_the_edge_is_flat() {
+        // An edge flattened on its +x side in the image: the residual eccentricity says "flat
+        // along x", and the third moment along +x is negative. Eyes with the third moment of
+        // a real flattened disc's polygon (the moments test's shape) about its centroid.
+        let flat: Vec<(u32, u32)> = {
+            let (cx, cy, r, cut) = (100i64, 100i64, 40i64, 30i64);
+            let w = |dy: i64| ((r * r - dy * dy) as f64).sqrt().floor() as i64;
+            let mut pts: Vec<(u32, u32)> = (-r..=r)
+                .map(|dy| ((cx + w(dy).min(cut)) as u32, (cy + dy) as u32))
+                .collect();
+            pts.extend(
+                (-r..=r)
+                    .rev()
+                    .map(|dy| ((cx - w(dy)) as u32, (cy + dy) as u32)),
+            );
+            pts
         };
-        let seen = [eye(5.0), eye(-5.0), Residual { id: 4, ..eye(40.0) }];
-        let d = ContactRule::residual_direction(&seen, 3).unwrap();
-        // Image +x is link azimuth 0.
+        let m = crate::vision::Moments::of_pixel_polygon(&flat);
+        let t = ThirdMoments::of_pixel_polygon(&flat, m.centroid().unwrap());
+        let s = m.m00.powf(2.5);
+        let eye = |sign: f64| Residual {
+            id: 3,
+            eye: 0,
+            s: 0.1,
+            area: 1.0,
+            r: [
+                -0.05,
+                0.0,
+                sign * t.mu30 / s,
+                sign * t.mu21 / s,
+                sign * t.mu12 / s,
+                sign * t.mu03 / s,
+            ],
+            sigma: [0.01, 1e-4],
+        };
+        // Image +x is link azimuth 0; flat on -x instead is azimuth pi.
+        let d = ContactRule::residual_direction(&[eye(1.0), eye(1.0)], 3).unwrap();
         assert!(angle_between(d, 0.0) < 1e-9, "{d}");
-        // One eye alone has only its own shift to go by.
-        let d = ContactRule::residual_direction(&seen[1..2], 3).unwrap();
+        let d = ContactRule::residual_direction(&[eye(-1.0)], 3).unwrap();
+        assert!(angle_between(d, PI) < 1e-9, "{d}");
+        // The eyes' evidence adds up: the one that sees the flat side more clearly wins.
+        let weak = Residual {
+            r: [-0.05, 0.0, -0.2 * t.mu30 / s, 0.0, 0.0, 0.0],
+            ..eye(1.0)
+        };
+        let d = ContactRule::residual_direction(&[eye(1.0), weak], 3).unwrap();
         assert!(angle_between(d, 0.0) < 1e-9, "{d}");
-        assert_eq!(ContactRule::residual_direction(&seen, 7), None);
+        assert_eq!(ContactRule::residual_direction(&[eye(1.0)], 7), None);
     }
 
     #[test]

@@ -5,7 +5,7 @@ use crate::frame::{PixelLayout, split_eyes};
 use crate::geometry::LinkGeometry;
 use crate::recording::truth::Truth;
 use crate::recording::{Item, RecordingError, RecordingReader};
-use crate::vision::{Binarisation, EyeMarkers, EyeProcessor};
+use crate::vision::{Binarisation, EyeMarkers, EyeProcessor, ThirdMoments};
 use std::path::{Path, PathBuf};
 
 /// The CLAHE clip limit used for LED-lit recordings unless told otherwise.
@@ -20,6 +20,19 @@ pub struct Observed {
     pub truth: Truth,
     /// Index of the file it came from in [`Dataset::files`].
     pub file: usize,
+    /// Per eye and edge id (`2 r` outer, `2 r + 1` inner edge of ring `r` from 0), the edge's
+    /// central third moments ([`EyeProcessor::edge_third_moments`]).
+    pub third: EdgeThirds,
+}
+
+/// Per eye and edge id, an edge's third moments (see [`Observed::third`]).
+pub type EdgeThirds = Vec<Vec<Option<ThirdMoments>>>;
+
+impl Observed {
+    /// The third moments of edge `id` in eye `eye`, as the contact rule asks for them.
+    pub fn third_moments(&self, eye: usize, id: usize) -> Option<ThirdMoments> {
+        self.third.get(eye)?.get(id).copied().flatten()
+    }
 }
 
 /// Frames of one camera and link, from one or more recordings.
@@ -138,7 +151,7 @@ impl Dataset {
                 .map(|e| EyeProcessor::new(e, &geometry, Binarisation { clahe_clip: clip }))
                 .collect();
             let mut images = [Vec::new(), Vec::new()];
-            let mut pending: Option<(u64, Vec<EyeMarkers>)> = None;
+            let mut pending: Option<(u64, Vec<EyeMarkers>, EdgeThirds)> = None;
             let before = ds.frames.len();
             while let Some(item) = r.next_item()? {
                 match item {
@@ -155,16 +168,25 @@ impl Dataset {
                         let eyes = (0..n.min(procs.len()))
                             .map(|e| procs[e].process(&images[e]).clone())
                             .collect();
-                        pending = Some((f.seq, eyes));
+                        let third = procs[..n.min(procs.len())]
+                            .iter()
+                            .map(|p| {
+                                (0..2 * geometry.rings.len())
+                                    .map(|id| p.edge_third_moments(id))
+                                    .collect()
+                            })
+                            .collect();
+                        pending = Some((f.seq, eyes, third));
                         progress();
                     }
                     Item::Truth(t) => {
-                        if let Some((seq, eyes)) = pending.take() {
+                        if let Some((seq, eyes, third)) = pending.take() {
                             if seq == t.seq {
                                 ds.frames.push(Observed {
                                     eyes,
                                     truth: *t,
                                     file: fi,
+                                    third,
                                 });
                             }
                         }

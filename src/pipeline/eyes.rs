@@ -1,9 +1,9 @@
 //! The second eye on a thread of its own, so that a stereo frame's two eyes are processed at
 //! the same time (the pipeline thread does the first).
 //!
-//! The eye image and the marker list travel in one preallocated job, moved to the worker and
-//! back over two single-slot SPSC rings; nothing is allocated or copied per frame beyond the
-//! marker list. The pipeline thread parks until the job comes back; the wait is bounded by one
+//! The eye image, the marker list and the eye's processor travel in one preallocated job, moved
+//! to the worker and back over two single-slot SPSC rings; nothing is allocated or copied per
+//! frame beyond the marker list. The pipeline thread parks until the job comes back; the wait is bounded by one
 //! eye's vision time.
 
 use crate::daemon::ring::Parker;
@@ -15,12 +15,14 @@ use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-/// One eye's work: its image in, its markers out.
+/// One eye's work: its image in, its markers out, and the processor that did it (so that the
+/// pipeline can ask it about the frame afterwards, see [`EyeWorker::processor`]).
 pub struct EyeJob {
     /// The eye image.
     pub image: Vec<u8>,
     /// The markers found in it.
     pub markers: EyeMarkers,
+    proc: EyeProcessor,
     /// The thread to wake when the job is done (the caller of [`EyeWorker::run`]).
     waiter: Option<std::thread::Thread>,
 }
@@ -41,7 +43,7 @@ const PARK: Duration = Duration::from_millis(1);
 
 impl EyeWorker {
     /// Starts a thread running `proc` on images of `pixels` bytes.
-    pub fn start(mut proc: EyeProcessor, pixels: usize, rings: usize) -> Self {
+    pub fn start(proc: EyeProcessor, pixels: usize, rings: usize) -> Self {
         let (to_p, mut to_c) = HeapRb::<Box<EyeJob>>::new(1).split();
         let (mut from_p, from_c) = HeapRb::<Box<EyeJob>>::new(1).split();
         let stop = Arc::new(AtomicBool::new(false));
@@ -57,8 +59,13 @@ impl EyeWorker {
                             std::thread::park_timeout(PARK);
                             continue;
                         };
-                        let m = proc.process(&job.image);
-                        job.markers.copy_from(m);
+                        let EyeJob {
+                            image,
+                            markers,
+                            proc,
+                            ..
+                        } = &mut *job;
+                        markers.copy_from(proc.process(image));
                         let waiter = job.waiter.clone();
                         let _ = from_p.try_push(job);
                         if let Some(w) = waiter {
@@ -74,6 +81,7 @@ impl EyeWorker {
             job: Some(Box::new(EyeJob {
                 image: Vec::with_capacity(pixels),
                 markers: EyeMarkers::with_capacity(rings, 2),
+                proc,
                 waiter: None,
             })),
             worker,
@@ -85,6 +93,11 @@ impl EyeWorker {
     /// The job's image buffer, to fill before [`EyeWorker::run`] (`None` while it is out).
     pub fn image(&mut self) -> Option<&mut Vec<u8>> {
         self.job.as_mut().map(|j| &mut j.image)
+    }
+
+    /// The eye's processor, holding the last frame's trace (`None` while the job is out).
+    pub fn processor(&self) -> Option<&EyeProcessor> {
+        self.job.as_ref().map(|j| &j.proc)
     }
 
     /// Hands the job to the worker; `during` runs meanwhile on this thread. Returns the

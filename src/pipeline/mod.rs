@@ -24,7 +24,7 @@ use crate::frame::{LayoutError, split_eyes};
 use crate::geometry::LinkGeometry;
 use crate::recording::RecordingHeader;
 use crate::source::FrameSlot;
-use crate::vision::{Binarisation, EyeMarkers, EyeProcessor, Found};
+use crate::vision::{Binarisation, EyeMarkers, EyeProcessor, Found, ThirdMoments};
 use std::path::Path;
 use std::time::Instant;
 
@@ -203,6 +203,13 @@ impl Pipeline {
         self.score = TruthScore::default();
     }
 
+    /// Central third moments of edge `id` (`2 r` outer, `2 r + 1` inner edge of ring `r`
+    /// from 0) in eye `eye` of the last frame, in image pixels (see
+    /// [`crate::vision::EyeProcessor::edge_third_moments`]).
+    pub fn edge_third_moments(&self, eye: usize, id: usize) -> Option<ThirdMoments> {
+        processor(&self.procs, &self.eye1, eye)?.edge_third_moments(id)
+    }
+
     /// The source header the pipeline was built for.
     pub fn header(&self) -> &RecordingHeader {
         &self.header
@@ -250,12 +257,15 @@ impl Pipeline {
             .estimate(&self.calibration, &self.markers, g, &mut self.whole);
         let t_bend = Instant::now();
         self.latency.record(Stage::Bending, t_bend - t_vision);
+        let (procs, eye1) = (&self.procs, &self.eye1);
+        let third = |e: usize, id: usize| processor(procs, eye1, e)?.edge_third_moments(id);
         let contact = self.contact.map(|i| {
             self.model.contact[i].estimate(
                 &self.calibration.eyes,
                 &self.markers,
                 g,
                 &est.curve,
+                &third,
                 &mut self.contact_scratch,
             )
         });
@@ -352,4 +362,17 @@ fn nearest_ring(g: &LinkGeometry, s: f64) -> u32 {
                 .total_cmp(&(b.1.station() - s).abs())
         })
         .map_or(0, |(i, _)| i as u32 + 1)
+}
+
+/// The processor of eye `e`: the second eye's is the worker's when it has one (back with the
+/// job between frames).
+fn processor<'a>(
+    procs: &'a [EyeProcessor],
+    eye1: &'a Option<eyes::EyeWorker>,
+    e: usize,
+) -> Option<&'a EyeProcessor> {
+    match (e, eye1) {
+        (1, Some(w)) => w.processor(),
+        _ => procs.get(e),
+    }
 }
