@@ -49,8 +49,7 @@ fn estimate(c: &mut Criterion) {
                 let f = &test.frames[k % test.frames.len()];
                 k += 1;
                 let w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-                let third = |e, id| f.third_moments(e, id);
-                black_box(contact.estimate(&cal.eyes, &f.eyes, g, &w.curve, &third, &mut sc));
+                black_box(contact.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc));
             })
         },
     );
@@ -67,8 +66,7 @@ fn estimate(c: &mut Criterion) {
                 let c = stereo
                     .net
                     .estimate(&stereo.mlp, &f.eyes, g, &mut scratch, &mut pts);
-                let third = |e, id| f.third_moments(e, id);
-                black_box(model.contact[0].estimate(&cal.eyes, &f.eyes, g, &c, &third, &mut sc));
+                black_box(model.contact[0].estimate_observed(&cal.eyes, f, g, &c, &mut sc));
             })
         },
     );

@@ -228,15 +228,8 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
             *count += e.rings_used;
             for rule in &model.contact {
                 *count += usize::from(
-                    rule.estimate(
-                        &cal.eyes,
-                        &f.eyes,
-                        g,
-                        &e.curve,
-                        &|e, id| f.third_moments(e, id),
-                        &mut sc,
-                    )
-                    .detected,
+                    rule.estimate_observed(&cal.eyes, f, g, &e.curve, &mut sc)
+                        .detected,
                 );
             }
             for emp in &model.empirical {

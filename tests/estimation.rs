@@ -209,14 +209,7 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
                     .estimate(&ds.calibration, &f.eyes, &ds.geometry, &mut buf)
                     .curve;
                 (
-                    rule.estimate(
-                        &ds.calibration.eyes,
-                        &f.eyes,
-                        &ds.geometry,
-                        &c,
-                        &|e, id| f.third_moments(e, id),
-                        &mut sc,
-                    ),
+                    rule.estimate_observed(&ds.calibration.eyes, f, &ds.geometry, &c, &mut sc),
                     f.truth.contact,
                 )
             })

@@ -131,14 +131,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 .whole
                 .estimate(&ds.calibration, &f.eyes, g, &mut buf)
                 .curve;
-            let e = rule.estimate(
-                &ds.calibration.eyes,
-                &f.eyes,
-                g,
-                &curve,
-                &|e, id| f.third_moments(e, id),
-                &mut sc,
-            );
+            let e = rule.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
             times.push(t0.elapsed().as_secs_f64());
             pairs.push((e, f.truth.contact));
         }
@@ -437,14 +430,7 @@ fn plots(
             .whole
             .estimate(&ds.calibration, &f.eyes, g, &mut buf)
             .curve;
-        let e = rule.estimate(
-            &ds.calibration.eyes,
-            &f.eyes,
-            g,
-            &curve,
-            &|e, id| f.third_moments(e, id),
-            &mut sc,
-        );
+        let e = rule.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
         let mut profile: Vec<(f64, f64)> = sc.profile().collect();
         profile.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut markers = vec![(f.truth.contact.s.unwrap_or(0.0), "true contact".to_string())];

@@ -26,7 +26,7 @@
 //! the training data, with a confidence growing with the margin.
 
 use super::curve::Curve;
-use super::dataset::Dataset;
+use super::dataset::{Dataset, Observed};
 use super::paper::{Empirical, Variant};
 use super::whole::{Scratch, WholeLink};
 use crate::camera::EyeCalibration;
@@ -227,8 +227,7 @@ impl ContactRule {
             .iter()
             .map(|f| {
                 let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
-                let third = |e, id| f.third_moments(e, id);
-                let e = out.estimate(&ds.calibration.eyes, &f.eyes, g, &curve, &third, &mut sc);
+                let e = out.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
                 (e.strength, f.truth.contact.present)
             })
             .collect();
@@ -371,6 +370,19 @@ impl ContactRule {
         }
         let v = 0.5 * (sa + s0) - d1 / (2.0 * c);
         v.clamp(sa, sb)
+    }
+
+    /// [`ContactRule::estimate`] for a frame of a dataset, whose edges' third moments were
+    /// worked out when it was loaded.
+    pub fn estimate_observed(
+        &self,
+        cal: &[EyeCalibration],
+        f: &Observed,
+        g: &LinkGeometry,
+        curve: &Curve,
+        sc: &mut ContactScratch,
+    ) -> ContactEstimate {
+        self.estimate(cal, &f.eyes, g, curve, &|e, id| f.third_moments(e, id), sc)
     }
 
     /// Works out the third-moment part of the residuals of boundary `id` (zero where the
