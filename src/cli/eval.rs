@@ -20,8 +20,8 @@ use std::time::Instant;
 /// precision, recall and time per frame; the direction error's median, how many directions
 /// were read on the wrong side (off by more than a right angle) and the mean of the others;
 /// and the contacts found and their errors by where the true contact is along the link, in
-/// 0.1 m spans. Use recordings the model was not trained on (other
-/// simulator seeds); models/README.md has the held-out sets of the default models.
+/// 0.1 m spans. Use recordings the model was not trained on (other simulator seeds);
+/// models/README.md has the held-out sets of the default models.
 ///
 /// Examples:
 ///   inflink sim random --frames 300 --seed 202 -o test.mcap
