@@ -197,6 +197,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     );
     let or_dash =
         |v: f64, f: &dyn Fn(f64) -> String| if v.is_nan() { "-".to_string() } else { f(v) };
+    let deg = |v: f64| format!("{:.2}", v.to_degrees());
     for r in &contact_rows {
         outln!(
             "{:<12} {:>9} {:>7} {:>14} {:>15} {:>10} {:>8} {:>14.3e}",
@@ -204,7 +205,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             r.contacts,
             r.false_alarms,
             or_dash(r.location_m, &|v| format!("{v:.4e}")),
-            or_dash(r.direction_rad, &|v| format!("{:.2}", v.to_degrees())),
+            or_dash(r.direction_rad, &deg),
             or_dash(r.precision, &|v| format!("{v:.3}")),
             or_dash(r.recall, &|v| format!("{v:.3}")),
             r.time_s
@@ -222,15 +223,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         outln!(
             "{:<12} {:>22} {:>15} {:>25}",
             r.method,
-            or_dash(r.direction_median_rad, &|v| format!(
-                "{:.2}",
-                v.to_degrees()
-            )),
+            or_dash(r.direction_median_rad, &deg),
             format!("{}/{}", r.reversed, r.found),
-            or_dash(r.direction_unreversed_rad, &|v| format!(
-                "{:.2}",
-                v.to_degrees()
-            )),
+            or_dash(r.direction_unreversed_rad, &deg),
         );
     }
     outln!("");
@@ -250,7 +245,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 format!("{:.1}-{:.1} m", p.from_m, p.to_m),
                 format!("{}/{}", p.found, p.contacts),
                 or_dash(p.location_m, &|v| format!("{v:.4e}")),
-                or_dash(p.direction_rad, &|v| format!("{:.2}", v.to_degrees())),
+                or_dash(p.direction_rad, &deg),
             );
         }
     }
