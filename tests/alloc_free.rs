@@ -75,7 +75,9 @@ fn sized_allocations(size: usize, f: impl FnOnce()) -> usize {
 #[test]
 fn a_recording_read_with_its_frames_handed_back_allocates_no_frame_buffers() {
     use inflink::frame::RawFrame;
-    use inflink::recording::{FlushPolicy, Item, RecordingReader, RecordingWriter, WriterOptions};
+    use inflink::recording::{
+        ChunkCompression, FlushPolicy, Item, RecordingReader, RecordingWriter, WriterOptions,
+    };
     use std::io::Cursor;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("recordings")
@@ -90,7 +92,7 @@ fn a_recording_read_with_its_frames_handed_back_allocates_no_frame_buffers() {
     }
     // 200 frames in chunks of 16, so that reading goes through a dozen chunks.
     let options = WriterOptions {
-        zstd_level: 1,
+        compression: ChunkCompression::Zstd(1),
         flush: FlushPolicy {
             max_frames: 16,
             ..FlushPolicy::default()

@@ -84,5 +84,7 @@ fn bundled_recordings_are_listed_small_and_labelled() {
         );
         assert_eq!(v["complete"], true);
     }
-    assert!(total < 30_000_000, "recordings/ holds {total} bytes");
+    // The stereo recordings are LZ4 (a fifth larger than zstd, decoded twice as fast: a lossless
+    // replay is bound by decoding), the CLAHE-bound LED one and the mono one zstd.
+    assert!(total < 32_000_000, "recordings/ holds {total} bytes");
 }

@@ -88,9 +88,18 @@ fn python_mcap_reader_agrees_on_a_bundled_recording() {
 
 #[test]
 fn a_recording_written_by_python_from_the_document_reads() {
+    for file in ["python-rig.mcap", "python-rig-lz4.mcap"] {
+        written_by_python_reads(file);
+    }
+}
+
+/// `file` holds the rig's records in zstd or LZ4 chunks, written by Python's `mcap` (and its
+/// `zstandard` or `lz4` encoders): the same messages either way.
+fn written_by_python_reads(file: &str) {
     let v = peer("python-rig.peer.json");
-    let (frames, truth, r) = ours(&root().join("tests/fixtures/mcap/python-rig.mcap"));
-    assert_eq!(frames, theirs(&v, "/inflink/raw"));
+    let path = root().join("tests/fixtures/mcap").join(file);
+    let (frames, truth, r) = ours(&path);
+    assert_eq!(frames, theirs(&v, "/inflink/raw"), "{file}");
     assert_eq!(frames.len(), 4);
     assert_eq!(truth, [0, 1, 2, 3]);
     let h = r.header();
@@ -105,7 +114,7 @@ fn a_recording_written_by_python_from_the_document_reads() {
         r.report().problems()
     );
     // The rig's truth as the document defines it.
-    let mut r = RecordingReader::open(root().join("tests/fixtures/mcap/python-rig.mcap")).unwrap();
+    let mut r = RecordingReader::open(&path).unwrap();
     let mut truths = Vec::new();
     while let Some(item) = r.next_item().unwrap() {
         if let Item::Truth(t) = item {

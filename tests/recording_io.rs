@@ -6,8 +6,8 @@ use inflink::frame::{DeviceDescriptor, PixelLayout, RawFrame};
 use inflink::geometry::LinkGeometry;
 use inflink::recording::truth::{ContactTruth, StationDeflection, Tip, Truth};
 use inflink::recording::{
-    FlushPolicy, Item, RecordingError, RecordingHeader, RecordingReader, RecordingWriter,
-    WriterOptions,
+    ChunkCompression, FlushPolicy, Item, RecordingError, RecordingHeader, RecordingReader,
+    RecordingWriter, WriterOptions,
 };
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
@@ -77,6 +77,20 @@ fn truth_for(f: &RawFrame) -> Truth {
     }
 }
 
+/// Every chunk compression the writer offers, so that each reading path is exercised.
+const CODECS: [ChunkCompression; 3] = [
+    ChunkCompression::Zstd(3),
+    ChunkCompression::Lz4(0),
+    ChunkCompression::None,
+];
+
+fn with(compression: ChunkCompression) -> WriterOptions {
+    WriterOptions {
+        compression,
+        ..WriterOptions::default()
+    }
+}
+
 fn write(h: &RecordingHeader, frames: &[RawFrame], options: WriterOptions) -> Vec<u8> {
     let mut w = RecordingWriter::new(Cursor::new(Vec::new()), h, options).unwrap();
     for f in frames {
@@ -132,11 +146,29 @@ fn chunks(bytes: &[u8]) -> Vec<(usize, usize)> {
     out
 }
 
+/// Where the data-end record ends: a file cut there or later has all its data.
+fn end_of_data(bytes: &[u8]) -> usize {
+    let mut at = 8;
+    loop {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x0F {
+            return at + 9 + len;
+        }
+        at += 9 + len;
+    }
+}
+
 #[test]
 fn frames_truth_and_header_round_trip() {
+    for codec in CODECS {
+        round_trip(codec);
+    }
+}
+
+fn round_trip(codec: ChunkCompression) {
     let h = header(16, 8, 115.0);
     let fs = frames(100, 256, 115.0, 1);
-    let bytes = write(&h, &fs, WriterOptions::default());
+    let bytes = write(&h, &fs, with(codec));
     let (h2, items, report) = read(&bytes).unwrap();
     assert_eq!(h2, h);
     assert!(
@@ -198,10 +230,17 @@ fn chunks_close_every_64_frames_or_half_second() {
 
 #[test]
 fn a_cut_file_replays_up_to_its_last_complete_message() {
+    for codec in CODECS {
+        cut_file_replays_its_prefix(codec);
+    }
+}
+
+fn cut_file_replays_its_prefix(codec: ChunkCompression) {
     let h = header(64, 32, 115.0);
     let fs = frames(200, 64 * 32 * 2, 115.0, 5);
-    let bytes = write(&h, &fs, WriterOptions::default());
+    let bytes = write(&h, &fs, with(codec));
     let cs = chunks(&bytes);
+    let data_end = end_of_data(&bytes);
     let mut recovered_inside = false;
     for cut in (64..bytes.len()).step_by(bytes.len() / 97) {
         let Ok((_, items, report)) = read(&bytes[..cut]) else {
@@ -222,7 +261,8 @@ fn a_cut_file_replays_up_to_its_last_complete_message() {
             "cut at {cut}: {} frames, {whole} whole chunks",
             got.len()
         );
-        assert!(!report.complete);
+        // Cut after the data-end record, the file still holds everything.
+        assert_eq!(report.complete, cut >= data_end, "{codec}: cut at {cut}");
         if let Some(t) = &report.truncation {
             recovered_inside |= t.in_chunk && t.recovered_messages > 0;
             assert!(report.problems().iter().any(|p| p.contains("cut off")));
@@ -230,15 +270,21 @@ fn a_cut_file_replays_up_to_its_last_complete_message() {
     }
     assert!(
         recovered_inside,
-        "some cut inside a chunk recovered its leading messages"
+        "{codec}: some cut inside a chunk recovered its leading messages"
     );
 }
 
 #[test]
 fn a_corrupt_chunk_is_skipped_with_a_warning() {
+    for codec in CODECS {
+        corrupt_chunk_is_skipped(codec);
+    }
+}
+
+fn corrupt_chunk_is_skipped(codec: ChunkCompression) {
     let h = header(16, 8, 115.0);
     let fs = frames(200, 256, 115.0, 6);
-    let clean = write(&h, &fs, WriterOptions::default());
+    let clean = write(&h, &fs, with(codec));
     // Chunk 0 holds the channel definitions; damage each of the first two data chunks in turn.
     for (k, lost) in [(1, 0..58), (2, 58..116)] {
         let mut bytes = clean.clone();
@@ -254,7 +300,7 @@ fn a_corrupt_chunk_is_skipped_with_a_warning() {
         let want: Vec<&RawFrame> = fs.iter().filter(|f| !lost.contains(&f.seq)).collect();
         assert!(
             got.iter().eq(want.iter().copied()),
-            "chunk {k}: frames {:?}",
+            "{codec}, chunk {k}: frames {:?}",
             got.iter().map(|f| f.seq).collect::<Vec<_>>()
         );
     }
@@ -262,8 +308,14 @@ fn a_corrupt_chunk_is_skipped_with_a_warning() {
 
 #[test]
 fn random_damage_never_panics() {
+    for codec in CODECS {
+        random_damage(codec);
+    }
+}
+
+fn random_damage(codec: ChunkCompression) {
     let h = header(16, 8, 115.0);
-    let clean = write(&h, &frames(150, 256, 115.0, 7), WriterOptions::default());
+    let clean = write(&h, &frames(150, 256, 115.0, 7), with(codec));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
     for _ in 0..300 {
         let mut bytes = clean.clone();

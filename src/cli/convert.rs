@@ -7,7 +7,7 @@ use inflink::outfile::OutputFile;
 use inflink::recording::import::camera_capture::{CameraCaptureOptions, write_camera_capture};
 use inflink::recording::import::usbmon::{PcapOptions, UsbAddress};
 use inflink::recording::import::{self, FrameFile};
-use inflink::recording::{Item, RecordingWriter, WriterOptions};
+use inflink::recording::{ChunkCompression, Item, RecordingWriter, WriterOptions};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -48,9 +48,11 @@ pub struct ConvertArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
-    /// zstd level of the recording's chunks (1 fast .. 19 small).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=19))]
-    zstd_level: u32,
+    /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 fast; 3 to 12
+    /// smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
+    /// larger and replay two to three times faster.
+    #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
+    compression: ChunkCompression,
     #[command(flatten)]
     import: ImportArgs,
     #[command(flatten)]
@@ -159,7 +161,7 @@ pub fn run(a: ConvertArgs) -> anyhow::Result<()> {
     };
     let bar = super::counter("converting", "frames");
     match format {
-        Format::Mcap => to_recording(&mut *file, out.file(), a.zstd_level, &mut summary, &bar)?,
+        Format::Mcap => to_recording(&mut *file, out.file(), a.compression, &mut summary, &bar)?,
         Format::Usbmon => {
             let options = CameraCaptureOptions {
                 pcap: PcapOptions {
@@ -240,7 +242,7 @@ impl Summary {
 fn to_recording(
     file: &mut dyn FrameFile,
     out: &std::fs::File,
-    zstd_level: u32,
+    compression: ChunkCompression,
     summary: &mut Summary,
     bar: &indicatif::ProgressBar,
 ) -> anyhow::Result<()> {
@@ -251,7 +253,7 @@ fn to_recording(
         .or_insert_with(|| summary.input.clone());
     let w = std::io::BufWriter::with_capacity(1 << 20, out);
     let options = WriterOptions {
-        zstd_level,
+        compression,
         ..WriterOptions::default()
     };
     let mut writer = RecordingWriter::new(w, &header, options)?;

@@ -7,7 +7,7 @@ use inflink::daemon::engine::Capture;
 use inflink::daemon::ring::{PARK, Parker};
 use inflink::frame::RawFrame;
 use inflink::outfile::OutputFile;
-use inflink::recording::{RecordingWriter, WriterOptions};
+use inflink::recording::{ChunkCompression, RecordingWriter, WriterOptions};
 use inflink::source::SourceSpec;
 use inflink::source::spec::LiveOptions;
 use std::path::PathBuf;
@@ -50,9 +50,11 @@ pub struct RecordArgs {
     /// Replace the output file if it exists.
     #[arg(long)]
     force: bool,
-    /// zstd level of the chunks (1 fast .. 19 small).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=19))]
-    zstd_level: u32,
+    /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 fast; 3 to 12
+    /// smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
+    /// larger and replay two to three times faster.
+    #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
+    compression: ChunkCompression,
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<()> {
@@ -92,7 +94,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     let written = {
         let file = std::io::BufWriter::with_capacity(1 << 20, out.file());
         let options = WriterOptions {
-            zstd_level: a.zstd_level,
+            compression: a.compression,
             ..WriterOptions::default()
         };
         let mut writer = RecordingWriter::new(file, &header, options)?;

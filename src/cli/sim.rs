@@ -4,7 +4,7 @@ use anyhow::Context;
 use clap::Args;
 use inflink::geometry::{CapKind, GeometryParams, LinkGeometry, PatternKind};
 use inflink::outfile::OutputFile;
-use inflink::recording::{RecordingHeader, RecordingWriter, WriterOptions};
+use inflink::recording::{ChunkCompression, RecordingHeader, RecordingWriter, WriterOptions};
 use inflink::sim::{
     self, CameraKind, Light, Pose, Scenario, ScenarioParams, Scratch, SimConfig, Simulator,
 };
@@ -102,9 +102,11 @@ pub struct SimArgs {
     /// Internal pressure, pascals: higher spreads a dent wider.
     #[arg(long, default_value_t = 3000.0)]
     pressure: f64,
-    /// zstd level of the recording's chunks (1 fast .. 19 small).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=22))]
-    zstd_level: u32,
+    /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 fast; 3 to 12
+    /// smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
+    /// larger and replay two to three times faster.
+    #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
+    compression: ChunkCompression,
     /// Render without writing and report the render rate instead.
     #[arg(long)]
     bench: bool,
@@ -198,7 +200,7 @@ pub fn run(a: SimArgs) -> anyhow::Result<()> {
     {
         let file = std::io::BufWriter::with_capacity(1 << 20, out.file());
         let options = WriterOptions {
-            zstd_level: a.zstd_level,
+            compression: a.compression,
             ..WriterOptions::default()
         };
         let mut writer = RecordingWriter::new(file, &header, options)?;

@@ -47,7 +47,7 @@ mod writer;
 pub(crate) use reader::read_full;
 pub use reader::{CorruptChunk, Item, ReadReport, RecordingReader, Truncation};
 pub use truth::Truth;
-pub use writer::{FlushPolicy, RecordingWriter, WriterOptions};
+pub use writer::{ChunkCompression, FlushPolicy, RecordingWriter, WriterOptions};
 
 use crate::camera::Calibration;
 use crate::frame::{DeviceDescriptor, PixelLayout};

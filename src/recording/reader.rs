@@ -421,10 +421,10 @@ impl<R: Read> RecordingReader<R> {
     }
 
     /// Decompresses a chunk that should decode whole into `content`: zstd in one call with the
-    /// reader's one context, straight into a buffer of the size the header gives (up to
-    /// [`BULK_LIMIT`]: a damaged header must not make it reserve a gigabyte); anything else,
-    /// or zstd data that does not decode in one go, the streaming way (which keeps what decodes
-    /// before damage).
+    /// reader's one context, and LZ4 frames read exactly, straight into a buffer of the size
+    /// the header gives (up to [`BULK_LIMIT`]: a damaged header must not make it reserve a
+    /// gigabyte); anything else, or data that does not decode to that size in one go, the
+    /// streaming way (which keeps what decodes before damage).
     fn decompress_whole(
         &mut self,
         compression: &str,
@@ -432,6 +432,15 @@ impl<R: Read> RecordingReader<R> {
         size: usize,
         content: &mut Vec<u8>,
     ) -> Option<String> {
+        if compression == "lz4" && size <= BULK_LIMIT {
+            // Zeroed first (the decoder writes only into initialised bytes): a memset is a
+            // small part of the decoding.
+            content.resize(size, 0);
+            let mut frame = lz4_flex::frame::FrameDecoder::new(data);
+            if frame.read_exact(content).is_ok() && matches!(frame.read(&mut [0u8]), Ok(0)) {
+                return None;
+            }
+        }
         content.clear();
         if compression == "zstd" && size <= BULK_LIMIT {
             content.reserve(size);

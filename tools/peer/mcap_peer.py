@@ -6,7 +6,7 @@ the metadata records, the channels and, for every message, its channel topic, se
 and publish times and the SHA-256 of its data. inflink's test `python_mcap_reader_agrees`
 compares its own reader against these; the Python reader is an independent implementation.
 
-    pip install mcap zstandard
+    pip install mcap zstandard lz4
     python3 tools/peer/mcap_peer.py recordings/stereo-bend.mcap tests/fixtures/mcap/stereo-bend.peer.json
     python3 tools/peer/write_rig_recording.py tests/fixtures/mcap/python-rig.mcap
     python3 tools/peer/mcap_peer.py tests/fixtures/mcap/python-rig.mcap tests/fixtures/mcap/python-rig.peer.json

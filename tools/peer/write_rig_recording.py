@@ -7,6 +7,10 @@ inflink's tests read the file it writes (tests/fixtures/mcap/python-rig.mcap) to
 file made outside inflink, by the document alone, is a valid recording.
 
     python3 tools/peer/write_rig_recording.py tests/fixtures/mcap/python-rig.mcap
+    python3 tools/peer/write_rig_recording.py tests/fixtures/mcap/python-rig-lz4.mcap lz4
+
+The second writes the same records in LZ4 chunks (pip install lz4), so that inflink's LZ4
+reading is checked against an encoder it did not write.
 """
 import json
 import sys
@@ -40,9 +44,9 @@ def truth(k, t_ns):
     }
 
 
-def main(path):
+def main(path, compression="zstd"):
     with open(path, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
+        w = Writer(f, compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}[compression])
         w.start(profile="inflink", library="write_rig_recording.py")
         # Metadata first: the reader needs the device descriptor before the first frame.
         w.add_metadata(
@@ -62,4 +66,4 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(*sys.argv[1:3])
