@@ -19,8 +19,9 @@
 //! contact. A dent shows as a residual eccentricity (the edge flattened along the contact
 //! direction) and a residual third moment (less of the edge's inside on the flattened side).
 //! The strength of a boundary is its eccentricity residual in units of that boundary's
-//! training scatter; the contact sits at the peak of the strength profile, interpolated with a
-//! parabola through the peak and its neighbours (a contact between two rings dents both); its
+//! training scatter; the contact sits where a bump, `(1 - (d / h)^2)^2` within a half-width `h`
+//! learned on the training contacts, fits the strength profile best (a contact between two
+//! rings dents the edges on both sides, and only a fit to all of them places it between); its
 //! direction is the residual's flattening axis, on the side where the residual third moment
 //! says the edge is flat; a contact is reported when the peak passes a threshold learned from
 //! the training data, with a confidence growing with the margin.
@@ -77,6 +78,52 @@ pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
     (if l1 > 0.0 { l2 / l1 } else { 1.0 }, major + PI / 2.0)
 }
 
+/// The bump half-width when no training contact was reported.
+const DEFAULT_HALFWIDTH: f64 = 0.028;
+
+/// Where a bump `A k(s_i - s) + B` fits the strength profile best (least squares in `A` and
+/// `B` for each `s`, `A > 0`), with `k(d) = (1 - (d / h)^2)^2` inside `|d| < h`: searched in
+/// 2 mm steps within 40 mm of the peak, then in 0.25 mm steps around the best.
+fn fit_bump(profile: &[(f64, f64, usize, usize)], s_peak: f64, h: f64) -> f64 {
+    let n = profile.len() as f64;
+    if profile.len() < 3 {
+        return s_peak;
+    }
+    let mean_y = profile.iter().map(|p| p.1).sum::<f64>() / n;
+    let quality = |s: f64| {
+        let (mut sf, mut sff, mut sfy) = (0.0, 0.0, 0.0);
+        for p in profile {
+            let u = (p.0 - s) / h;
+            let k = if u.abs() < 1.0 {
+                (1.0 - u * u).powi(2)
+            } else {
+                0.0
+            };
+            sf += k;
+            sff += k * k;
+            sfy += k * (p.1 - mean_y);
+        }
+        let sxx = sff - sf * sf / n;
+        if sxx <= 1e-12 || sfy <= 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            sfy * sfy / sxx
+        }
+    };
+    // The best of the grid, or nothing where no bump fits at all (a flat profile).
+    let best = |lo: f64, step: f64, steps: usize| {
+        (0..=steps)
+            .map(|k| lo + step * k as f64)
+            .map(|s| (s, quality(s)))
+            .filter(|b| b.1 > f64::NEG_INFINITY)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|b| b.0)
+    };
+    best(s_peak - 0.04, 0.002, 40)
+        .and_then(|coarse| best(coarse - 0.002, 0.00025, 16))
+        .unwrap_or(s_peak)
+}
+
 /// The boundaries of one eye: `(boundary id, arc length, features)` for each whole ring's
 /// outer and inner edge.
 fn boundaries<'a>(
@@ -119,7 +166,8 @@ struct Residual {
 pub enum Rule {
     /// The paper's Algorithm 2.
     Paper,
-    /// inflink's: rest-relative ratios, interpolated peak.
+    /// inflink's: residuals from the shape without contact under the estimated bend, and a
+    /// bump fitted to their profile.
     Inflink,
 }
 
@@ -137,6 +185,10 @@ pub struct ContactRule {
     pub threshold: f64,
     /// Strength spread for the confidence: `confidence = 1 - exp(-(strength - threshold) / spread)`.
     pub spread: f64,
+    /// inflink's rule: the half-width in metres of the bump fitted to the strength profile to
+    /// place a contact (the one that placed the training contacts best; 0 for the paper's
+    /// rule).
+    pub location_halfwidth: f64,
 }
 
 /// Scratch space for one estimate: the strength profile `(s, strength, eye, boundary id)`.
@@ -218,6 +270,7 @@ impl ContactRule {
             rest_centroid,
             threshold: 0.0,
             spread: 1.0,
+            location_halfwidth: 0.0,
         };
         // Threshold: the strength that makes the most right decisions on the training frames.
         let mut sc = ContactScratch::default();
@@ -234,7 +287,41 @@ impl ContactRule {
         let (threshold, spread) = best_threshold(&mut scored);
         // Where calling nothing is as right as any threshold, nothing is ever called.
         (out.threshold, out.spread) = (threshold.unwrap_or(f64::MAX), spread);
+        if rule == Rule::Inflink {
+            out.location_halfwidth = out.best_halfwidth(ds, whole);
+        }
         out
+    }
+
+    /// The bump half-width (10 to 40 mm, in 2 mm steps) that places the training contacts the
+    /// rule reports best (smallest mean distance to the true contact); the profiles do not
+    /// depend on it, so each is worked out once.
+    fn best_halfwidth(&self, ds: &Dataset, whole: &WholeLink) -> f64 {
+        let g = &ds.geometry;
+        let (mut sc, mut buf) = (ContactScratch::default(), Scratch::default());
+        let mut found = Vec::new();
+        for f in ds.frames.iter().filter(|f| f.truth.contact.present) {
+            let Some(true_s) = f.truth.contact.s else {
+                continue;
+            };
+            let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
+            let e = self.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
+            let peak = sc.profile.iter().max_by(|a, b| a.1.total_cmp(&b.1));
+            if let (true, Some(&(s_peak, ..))) = (e.detected, peak) {
+                found.push((sc.profile.clone(), s_peak, true_s));
+            }
+        }
+        (5..=20)
+            .map(|k| f64::from(2 * k) * 1e-3)
+            .map(|h| {
+                let err: f64 = found
+                    .iter()
+                    .map(|(p, peak, truth)| (fit_bump(p, *peak, h) - truth).abs())
+                    .sum();
+                (h, err)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(DEFAULT_HALFWIDTH, |b| b.0)
     }
 
     /// The contact estimate for one frame.
@@ -314,7 +401,11 @@ impl ContactRule {
         };
         let s = match self.rule {
             Rule::Paper => s_peak,
-            Rule::Inflink => self.interpolate(e, s_peak, strength, &sc.profile),
+            // Where the contact sits matters only for one that is reported.
+            Rule::Inflink if strength > self.threshold => {
+                fit_bump(&sc.profile, s_peak, self.location_halfwidth)
+            }
+            Rule::Inflink => s_peak,
         };
         let detected = strength > self.threshold;
         let direction = match self.rule {
@@ -340,36 +431,6 @@ impl ContactRule {
             confidence,
             strength,
         }
-    }
-
-    /// The vertex of the parabola through the peak and its neighbours on either side (in the
-    /// same eye), clamped to them.
-    fn interpolate(
-        &self,
-        eye: usize,
-        s0: f64,
-        y0: f64,
-        profile: &[(f64, f64, usize, usize)],
-    ) -> f64 {
-        let near = |left: bool| {
-            profile
-                .iter()
-                .filter(|p| p.2 == eye && if left { p.0 < s0 } else { p.0 > s0 })
-                .min_by(|a, b| (a.0 - s0).abs().total_cmp(&(b.0 - s0).abs()))
-                .map(|p| (p.0, p.1))
-        };
-        let (Some((sa, ya)), Some((sb, yb))) = (near(true), near(false)) else {
-            return s0;
-        };
-        // Parabola through three points with unequal spacing.
-        let d1 = (y0 - ya) / (s0 - sa);
-        let d2 = (yb - y0) / (sb - s0);
-        let c = (d2 - d1) / (sb - sa);
-        if c >= 0.0 {
-            return s0;
-        }
-        let v = 0.5 * (sa + s0) - d1 / (2.0 * c);
-        v.clamp(sa, sb)
     }
 
     /// [`ContactRule::estimate`] for a frame of a dataset, whose edges' third moments were
@@ -748,6 +809,52 @@ mod tests {
         let d = ContactRule::residual_direction(&[eye(1.0), weak], 3).unwrap();
         assert!(angle_between(d, 0.0) < 1e-9, "{d}");
         assert_eq!(ContactRule::residual_direction(&[eye(1.0)], 7), None);
+    }
+
+    #[test]
+    fn the_bump_fit_places_a_contact_between_the_edges_it_dents() {
+        // The edges of the default link's rings, a noise floor of 2 and a bump of height 5;
+        // contacts on an edge, between a ring's two edges and in the gap between two rings.
+        let g = LinkGeometry::default();
+        let edges: Vec<f64> = g.rings.iter().flat_map(|r| [r.start, r.end]).collect();
+        let h = 0.028;
+        let bump = |d: f64| {
+            let u = d / h;
+            if u.abs() < 1.0 {
+                (1.0 - u * u).powi(2)
+            } else {
+                0.0
+            }
+        };
+        for truth in [
+            g.rings[3].start,
+            g.rings[3].station(),
+            0.5 * (g.rings[4].end + g.rings[5].start),
+            0.2531,
+        ] {
+            let profile: Vec<(f64, f64, usize, usize)> = edges
+                .iter()
+                .enumerate()
+                .map(|(id, &s)| (s, 2.0 + 5.0 * bump(s - truth), 0, id))
+                .collect();
+            let peak = profile.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+            let got = fit_bump(&profile, peak, h);
+            assert!(
+                (got - truth).abs() <= 0.00025,
+                "truth {truth}: placed at {got}"
+            );
+            // A bump of another width still lands near, and a flat profile at its peak.
+            assert!(
+                (fit_bump(&profile, peak, 0.8 * h) - truth).abs() < 0.004,
+                "{truth}"
+            );
+        }
+        let flat: Vec<(f64, f64, usize, usize)> = edges
+            .iter()
+            .enumerate()
+            .map(|(id, &s)| (s, 2.0, 0, id))
+            .collect();
+        assert_eq!(fit_bump(&flat, edges[5], h), edges[5]);
     }
 
     #[test]
