@@ -112,16 +112,24 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         }));
     }
     let mut buf = inflink::estimate::whole::Scratch::default();
+    let mut sc = inflink::estimate::contact::ContactScratch::default();
+    // inflink's bending as the pipeline makes it: fitted again without the dented rings when
+    // inflink's contact rule reports a contact.
     rows.push(score(&ds, "inflink", |i| {
-        model
-            .whole
-            .estimate(&ds.calibration, &ds.frames[i].eyes, g, &mut buf)
-            .curve
+        let f = &ds.frames[i];
+        let mut w = model.whole.estimate(&ds.calibration, &f.eyes, g, &mut buf);
+        if let Some(rule) = model.contact.get(1) {
+            let c = rule.estimate_observed(&ds.calibration.eyes, f, g, &w.curve, &mut sc);
+            if c.detected {
+                let half = rule.location_halfwidth;
+                model.whole.refit_without(&mut buf, &mut w, g, c.s, half);
+            }
+        }
+        w.curve
     }));
     let mut contact_rows = Vec::new();
     // Which frames the last (inflink's) rule reports a contact in, for the profile figure.
     let mut detected = vec![false; ds.frames.len()];
-    let mut sc = inflink::estimate::contact::ContactScratch::default();
     for (rule, name) in model.contact.iter().zip(["Algorithm 2", "inflink"]) {
         let mut pairs = Vec::with_capacity(ds.frames.len());
         let mut times = Vec::with_capacity(ds.frames.len());

@@ -187,7 +187,8 @@ pub struct ContactRule {
     pub spread: f64,
     /// inflink's rule: the half-width in metres of the bump fitted to the strength profile to
     /// place a contact (the one that placed the training contacts best; 0 for the paper's
-    /// rule).
+    /// rule); also how far from a reported contact rings are left out of the bending curve
+    /// ([`crate::estimate::whole::WholeLink::refit_without`]).
     pub location_halfwidth: f64,
 }
 

@@ -331,6 +331,29 @@ impl WholeLink {
             rings_used: used,
         }
     }
+
+    /// Fits `est`'s curve again without the rings whose stations lie within `half` of `s`,
+    /// where a contact is: its dent moves those rings' edges as no bend does (the outlier test
+    /// above catches the worst ring, not its neighbours). The tip stays in. `buf` must hold
+    /// the points of the [`WholeLink::estimate`] that made `est`; nothing changes when fewer
+    /// than four points would be left.
+    pub fn refit_without(
+        &self,
+        buf: &mut Scratch,
+        est: &mut WholeEstimate,
+        g: &LinkGeometry,
+        s: f64,
+        half: f64,
+    ) {
+        let dented = |p: &(f64, f64, f64, f64)| p.0 < g.length && (p.0 - s).abs() <= half;
+        let removed = buf.pts.iter().filter(|p| dented(p)).count();
+        if removed == 0 || buf.pts.len() - removed < 4 {
+            return;
+        }
+        buf.pts.retain(|p| !dented(p));
+        est.curve = Curve::fit(self.curve, &buf.pts);
+        est.rings_used -= removed;
+    }
 }
 
 /// Where the ray through pixel `px` of `eye` meets the plane `z = z`, link frame.
@@ -405,5 +428,67 @@ impl Scratch {
             res: Vec::with_capacity(rings + 1),
             sorted: Vec::with_capacity(rings + 1),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::curve::CurveKind;
+
+    #[test]
+    fn a_refit_leaves_out_the_dented_rings_and_keeps_the_tip() {
+        let g = LinkGeometry::default();
+        let kind = CurveKind::Cantilever { length: g.length };
+        let link = WholeLink {
+            rings: Vec::new(),
+            cap: Vec::new(),
+            tip_weight: 1.0,
+            curve: kind,
+        };
+        // Points on a true cantilever curve, with the two rings either side of a contact at
+        // 0.218 m pushed 3 mm off it, as a dent there moves their edges.
+        let truth = Curve::fit(
+            kind,
+            &[(0.2, 0.004, -0.001, 1.0), (g.length, 0.02, -0.006, 1.0)],
+        );
+        let mut buf = Scratch::default();
+        for r in &g.rings {
+            let (x, y) = truth.at(r.station());
+            let push = if (r.station() - 0.2).abs() < 0.024 {
+                0.003
+            } else {
+                0.0
+            };
+            buf.pts.push((r.station(), x + push, y, 1.0));
+        }
+        let (tx, ty) = truth.at(g.length);
+        buf.pts.push((g.length, tx, ty, 1.0));
+        let mut est = WholeEstimate {
+            curve: Curve::fit(kind, &buf.pts),
+            tip: None,
+            rings_used: g.rings.len(),
+        };
+        let off = |c: &Curve| {
+            g.rings
+                .iter()
+                .map(|r| {
+                    let (a, b) = (c.at(r.station()), truth.at(r.station()));
+                    (a.0 - b.0).hypot(a.1 - b.1)
+                })
+                .fold(0.0, f64::max)
+        };
+        assert!(
+            off(&est.curve) > 5e-4,
+            "the dented rings pull the first fit off"
+        );
+        link.refit_without(&mut buf, &mut est, &g, 0.218, 0.024);
+        assert!(off(&est.curve) < 1e-9, "off by {}", off(&est.curve));
+        assert_eq!(est.rings_used, g.rings.len() - 2);
+        assert!(buf.pts.iter().any(|p| p.0 == g.length), "the tip stays in");
+        // Too few points left: nothing changes.
+        let before = est;
+        link.refit_without(&mut buf, &mut est, &g, 0.218, 1.0);
+        assert_eq!(est, before);
     }
 }

@@ -251,10 +251,10 @@ impl Pipeline {
         let t_vision = Instant::now();
         self.latency.record(Stage::Vision, t_vision - t_split);
         let g = &self.geometry;
-        let est = self
-            .model
-            .whole
-            .estimate(&self.calibration, &self.markers, g, &mut self.whole);
+        let mut est =
+            self.model
+                .whole
+                .estimate(&self.calibration, &self.markers, g, &mut self.whole);
         let t_bend = Instant::now();
         self.latency.record(Stage::Bending, t_bend - t_vision);
         let (procs, eye1) = (&self.procs, &self.eye1);
@@ -269,6 +269,10 @@ impl Pipeline {
                 &mut self.contact_scratch,
             )
         });
+        if let (Some(c), Some(i)) = (contact.filter(|c| c.detected), self.contact) {
+            let half = self.model.contact[i].location_halfwidth;
+            (self.model.whole).refit_without(&mut self.whole, &mut est, g, c.s, half);
+        }
         let t_contact = Instant::now();
         self.latency.record(Stage::Contact, t_contact - t_bend);
 
