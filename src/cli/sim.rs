@@ -104,7 +104,7 @@ pub struct SimArgs {
     pressure: f64,
     /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 fast; 3 to 12
     /// smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
-    /// larger and replay two to three times faster.
+    /// larger and decode about twice as fast.
     #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
     compression: ChunkCompression,
     /// Render without writing and report the render rate instead.

@@ -33,8 +33,8 @@ impl Default for FlushPolicy {
 /// How a recording's chunks are compressed: written as `zstd`, `zstd:LEVEL`, `lz4`,
 /// `lz4:LEVEL` or `none` (see [`ChunkCompression::from_str`](std::str::FromStr)).
 ///
-/// zstd makes the smaller files; LZ4 decodes two to three times faster (on the simulator's
-/// stereo frames, 0.27 against 0.56 ms a frame), which is what a lossless replay is bound by.
+/// zstd makes the smaller files; LZ4 decodes about twice as fast (on the simulator's
+/// stereo frames, 0.27 against 0.56 ms a frame), the work of a lossless replay's reader thread.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChunkCompression {
     /// zstd at a level from 1 (fast) to 22 (small).
