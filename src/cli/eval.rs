@@ -47,7 +47,8 @@ pub struct EvalArgs {
     /// Write figures like the paper's into this directory: estimated against true deflection
     /// for three frames (Figures 7, 10-12), validation error against hidden units of the
     /// model's networks (Figure 9), and inflink's contact strength profile with the true
-    /// contact for the frame with the deepest one (Figure 14).
+    /// contact and the bump that placed the estimate, for the frame with the deepest one
+    /// (Figure 14).
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
     /// Replace figures that exist.
@@ -437,8 +438,39 @@ fn plots(
         let mut profile: Vec<(f64, f64)> = sc.profile().collect();
         profile.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut markers = vec![(f.truth.contact.s.unwrap_or(0.0), "true contact".to_string())];
+        let mut series = vec![
+            Series {
+                label: "inflink strength".into(),
+                color: PALETTE[1],
+                style: Style::Line,
+                points: profile.clone(),
+            },
+            Series {
+                label: "ring edges".into(),
+                color: PALETTE[1],
+                style: Style::Points,
+                points: profile.clone(),
+            },
+        ];
         if e.detected {
             markers.push((e.s, "estimate".to_string()));
+            // The bump that placed it, drawn over the profile's span in 1 mm steps.
+            if let (Some(b), Some(lo), Some(hi)) = (
+                rule.bump(&sc, e.s),
+                profile.first().map(|p| p.0),
+                profile.last().map(|p| p.0),
+            ) {
+                let steps = ((hi - lo) / 0.001).ceil() as usize;
+                series.push(Series {
+                    label: "fitted bump".into(),
+                    color: PALETTE[0],
+                    style: Style::Line,
+                    points: (0..=steps)
+                        .map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64)
+                        .map(|x| (x, b.at(x)))
+                        .collect(),
+                });
+            }
         }
         save(
             &format!("contact-profile-frame-{i}.png"),
@@ -449,12 +481,7 @@ fn plots(
                 ),
                 x_label: "arc length s (m)".into(),
                 y_label: "residual shape (training scatters)".into(),
-                series: vec![Series {
-                    label: "inflink strength".into(),
-                    color: PALETTE[1],
-                    style: Style::Line,
-                    points: profile,
-                }],
+                series,
                 markers,
             },
         )?;

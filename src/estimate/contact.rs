@@ -85,30 +85,12 @@ const DEFAULT_HALFWIDTH: f64 = 0.028;
 /// `B` for each `s`, `A > 0`), with `k(d) = (1 - (d / h)^2)^2` inside `|d| < h`: searched in
 /// 2 mm steps within 40 mm of the peak, then in 0.25 mm steps around the best.
 fn fit_bump(profile: &[(f64, f64, usize, usize)], s_peak: f64, h: f64) -> f64 {
-    let n = profile.len() as f64;
     if profile.len() < 3 {
         return s_peak;
     }
-    let mean_y = profile.iter().map(|p| p.1).sum::<f64>() / n;
-    let quality = |s: f64| {
-        let (mut sf, mut sff, mut sfy) = (0.0, 0.0, 0.0);
-        for p in profile {
-            let u = (p.0 - s) / h;
-            let k = if u.abs() < 1.0 {
-                (1.0 - u * u).powi(2)
-            } else {
-                0.0
-            };
-            sf += k;
-            sff += k * k;
-            sfy += k * (p.1 - mean_y);
-        }
-        let sxx = sff - sf * sf / n;
-        if sxx <= 1e-12 || sfy <= 0.0 {
-            f64::NEG_INFINITY
-        } else {
-            sfy * sfy / sxx
-        }
+    let quality = |s: f64| match bump_sums(profile, s, h) {
+        (sxx, sfy, ..) if sxx > 1e-12 && sfy > 0.0 => sfy * sfy / sxx,
+        _ => f64::NEG_INFINITY,
     };
     // The best of the grid, or nothing where no bump fits at all (a flat profile).
     let best = |lo: f64, step: f64, steps: usize| {
@@ -122,6 +104,52 @@ fn fit_bump(profile: &[(f64, f64, usize, usize)], s_peak: f64, h: f64) -> f64 {
     best(s_peak - 0.04, 0.002, 40)
         .and_then(|coarse| best(coarse - 0.002, 0.00025, 16))
         .unwrap_or(s_peak)
+}
+
+/// The bump's shape: `(1 - (d / h)^2)^2` inside `|d| < h`, 0 outside.
+fn bump_kernel(d: f64, h: f64) -> f64 {
+    let u = d / h;
+    if u.abs() < 1.0 {
+        (1.0 - u * u).powi(2)
+    } else {
+        0.0
+    }
+}
+
+/// For a bump at `s`: the kernel's scatter about its mean over the profile, its covariance
+/// with the strengths, and the means of kernel and strength (least squares of
+/// `strength = A k + B` gives `A = cov / scatter`).
+fn bump_sums(profile: &[(f64, f64, usize, usize)], s: f64, h: f64) -> (f64, f64, f64, f64) {
+    let n = profile.len() as f64;
+    let mean_y = profile.iter().map(|p| p.1).sum::<f64>() / n;
+    let (mut sf, mut sff, mut sfy) = (0.0, 0.0, 0.0);
+    for p in profile {
+        let k = bump_kernel(p.0 - s, h);
+        sf += k;
+        sff += k * k;
+        sfy += k * (p.1 - mean_y);
+    }
+    (sff - sf * sf / n, sfy, sf / n, mean_y)
+}
+
+/// The bump inflink's rule fitted to the last profile (for plots).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bump {
+    /// Where it is centred: the contact's arc length, m.
+    pub s: f64,
+    /// Its height above the floor, in the profile's units.
+    pub height: f64,
+    /// The profile's level away from the bump.
+    pub floor: f64,
+    /// Its half-width, m.
+    pub half_width: f64,
+}
+
+impl Bump {
+    /// The fitted strength at arc length `x`.
+    pub fn at(&self, x: f64) -> f64 {
+        self.floor + self.height * bump_kernel(x - self.s, self.half_width)
+    }
 }
 
 /// The boundaries of one eye: `(boundary id, arc length, features)` for each whole ring's
@@ -432,6 +460,25 @@ impl ContactRule {
             confidence,
             strength,
         }
+    }
+
+    /// The bump inflink's rule fits to the profile in `sc` (after an estimate that reports a
+    /// contact at `s`), or `None` for the paper's rule or when no bump fits.
+    pub fn bump(&self, sc: &ContactScratch, s: f64) -> Option<Bump> {
+        if self.rule != Rule::Inflink || sc.profile.len() < 3 {
+            return None;
+        }
+        let h = self.location_halfwidth;
+        let (sxx, sfy, mean_k, mean_y) = bump_sums(&sc.profile, s, h);
+        (sxx > 1e-12 && sfy > 0.0).then(|| {
+            let height = sfy / sxx;
+            Bump {
+                s,
+                height,
+                floor: mean_y - height * mean_k,
+                half_width: h,
+            }
+        })
     }
 
     /// [`ContactRule::estimate`] for a frame of a dataset, whose edges' third moments were
@@ -850,6 +897,36 @@ mod tests {
                 "{truth}"
             );
         }
+        // The bump the rule reports for a profile it fits exactly: its height and floor.
+        let rule = ContactRule {
+            rule: Rule::Inflink,
+            shapes: Vec::new(),
+            rest_centroid: Vec::new(),
+            threshold: 0.0,
+            spread: 1.0,
+            location_halfwidth: h,
+        };
+        let truth = 0.5 * (g.rings[4].end + g.rings[5].start);
+        let mut sc = ContactScratch::default();
+        sc.profile.extend(
+            edges
+                .iter()
+                .enumerate()
+                .map(|(id, &s)| (s, 2.0 + 5.0 * bump(s - truth), 0, id)),
+        );
+        let b = rule.bump(&sc, truth).unwrap();
+        assert!(
+            (b.height - 5.0).abs() < 1e-9 && (b.floor - 2.0).abs() < 1e-9,
+            "{b:?}"
+        );
+        for p in &sc.profile {
+            assert!((b.at(p.0) - p.1).abs() < 1e-9);
+        }
+        let paper = ContactRule {
+            rule: Rule::Paper,
+            ..rule
+        };
+        assert_eq!(paper.bump(&sc, truth), None);
         let flat: Vec<(f64, f64, usize, usize)> = edges
             .iter()
             .enumerate()
