@@ -88,7 +88,8 @@ fn fit_bump(profile: &[(f64, f64, usize, usize)], s_peak: f64, h: f64) -> f64 {
     if profile.len() < 3 {
         return s_peak;
     }
-    let quality = |s: f64| match bump_sums(profile, s, h) {
+    let mean_y = mean_strength(profile);
+    let quality = |s: f64| match bump_sums(profile, mean_y, s, h) {
         (sxx, sfy, ..) if sxx > 1e-12 && sfy > 0.0 => sfy * sfy / sxx,
         _ => f64::NEG_INFINITY,
     };
@@ -116,12 +117,16 @@ fn bump_kernel(d: f64, h: f64) -> f64 {
     }
 }
 
+/// The mean strength of a profile.
+fn mean_strength(profile: &[(f64, f64, usize, usize)]) -> f64 {
+    profile.iter().map(|p| p.1).sum::<f64>() / profile.len() as f64
+}
+
 /// For a bump at `s`: the kernel's scatter about its mean over the profile, its covariance
-/// with the strengths, and the means of kernel and strength (least squares of
+/// with the strengths (whose mean is `mean_y`), and the kernel's mean (least squares of
 /// `strength = A k + B` gives `A = cov / scatter`).
-fn bump_sums(profile: &[(f64, f64, usize, usize)], s: f64, h: f64) -> (f64, f64, f64, f64) {
+fn bump_sums(profile: &[(f64, f64, usize, usize)], mean_y: f64, s: f64, h: f64) -> (f64, f64, f64) {
     let n = profile.len() as f64;
-    let mean_y = profile.iter().map(|p| p.1).sum::<f64>() / n;
     let (mut sf, mut sff, mut sfy) = (0.0, 0.0, 0.0);
     for p in profile {
         let k = bump_kernel(p.0 - s, h);
@@ -129,7 +134,7 @@ fn bump_sums(profile: &[(f64, f64, usize, usize)], s: f64, h: f64) -> (f64, f64,
         sff += k * k;
         sfy += k * (p.1 - mean_y);
     }
-    (sff - sf * sf / n, sfy, sf / n, mean_y)
+    (sff - sf * sf / n, sfy, sf / n)
 }
 
 /// The bump inflink's rule fitted to the last profile (for plots).
@@ -428,15 +433,13 @@ impl ContactRule {
                 strength: 0.0,
             };
         };
+        let detected = strength > self.threshold;
         let s = match self.rule {
             Rule::Paper => s_peak,
             // Where the contact sits matters only for one that is reported.
-            Rule::Inflink if strength > self.threshold => {
-                fit_bump(&sc.profile, s_peak, self.location_halfwidth)
-            }
+            Rule::Inflink if detected => fit_bump(&sc.profile, s_peak, self.location_halfwidth),
             Rule::Inflink => s_peak,
         };
-        let detected = strength > self.threshold;
         let direction = match self.rule {
             Rule::Paper => self.direction(e, &cal[e], &eyes[e], g, id),
             // The third moments come from the edge's points: only worked out for a contact
@@ -469,7 +472,8 @@ impl ContactRule {
             return None;
         }
         let h = self.location_halfwidth;
-        let (sxx, sfy, mean_k, mean_y) = bump_sums(&sc.profile, s, h);
+        let mean_y = mean_strength(&sc.profile);
+        let (sxx, sfy, mean_k) = bump_sums(&sc.profile, mean_y, s, h);
         (sxx > 1e-12 && sfy > 0.0).then(|| {
             let height = sfy / sxx;
             Bump {
@@ -866,14 +870,7 @@ mod tests {
         let g = LinkGeometry::default();
         let edges: Vec<f64> = g.rings.iter().flat_map(|r| [r.start, r.end]).collect();
         let h = 0.028;
-        let bump = |d: f64| {
-            let u = d / h;
-            if u.abs() < 1.0 {
-                (1.0 - u * u).powi(2)
-            } else {
-                0.0
-            }
-        };
+        let bump = |d: f64| bump_kernel(d, h);
         for truth in [
             g.rings[3].start,
             g.rings[3].station(),

@@ -3,8 +3,8 @@
 //!
 //! The eye image, the marker list and the eye's processor travel in one preallocated job, moved
 //! to the worker and back over two single-slot SPSC rings; nothing is allocated or copied per
-//! frame beyond the marker list. The pipeline thread parks until the job comes back; the wait is bounded by one
-//! eye's vision time.
+//! frame beyond the marker list. The pipeline thread parks until the job comes back; the wait
+//! is bounded by one eye's vision time.
 
 use crate::daemon::ring::Parker;
 use crate::vision::{EyeMarkers, EyeProcessor};

@@ -271,7 +271,9 @@ impl Pipeline {
         });
         if let (Some(c), Some(i)) = (contact.filter(|c| c.detected), self.contact) {
             let half = self.model.contact[i].location_halfwidth;
-            (self.model.whole).refit_without(&mut self.whole, &mut est, g, c.s, half);
+            self.model
+                .whole
+                .refit_without(&mut self.whole, &mut est, g, c.s, half);
         }
         let t_contact = Instant::now();
         self.latency.record(Stage::Contact, t_contact - t_bend);
