@@ -78,7 +78,8 @@ pub fn unbinned_shape(f: &Features, eye: &EyeCalibration) -> (f64, f64) {
     (if l1 > 0.0 { l2 / l1 } else { 1.0 }, major + PI / 2.0)
 }
 
-/// The bump half-width when no training contact was reported.
+/// The bump half-width when the training frames hold no contact the rule reports (every
+/// width would place none of them wrong).
 const DEFAULT_HALFWIDTH: f64 = 0.028;
 
 /// Where a bump `A k(s_i - s) + B` fits the strength profile best (least squares in `A` and
@@ -344,6 +345,9 @@ impl ContactRule {
             if let (true, Some(&(s_peak, ..))) = (e.detected, peak) {
                 found.push((sc.profile.clone(), s_peak, true_s));
             }
+        }
+        if found.is_empty() {
+            return DEFAULT_HALFWIDTH;
         }
         (5..=20)
             .map(|k| f64::from(2 * k) * 1e-3)
