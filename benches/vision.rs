@@ -96,5 +96,34 @@ fn stages(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, stereo, stages);
+/// The stages on one eye of a uniformly lit frame (the pipeline's usual case).
+fn uniform_stages(c: &mut Criterion) {
+    use inflink::vision::{BinaryImage, Connectivity, Labeller, Tracer, histogram, otsu_threshold};
+    let (frames, mut procs) = frames("stereo-multi.mcap", 1, None);
+    let eye = &frames[0].0;
+    c.bench_function("uniform stage: all, one eye", |b| {
+        b.iter(|| black_box(procs[0].process(eye).rings.len()))
+    });
+    c.bench_function("uniform stage: Otsu histogram, one eye", |b| {
+        b.iter(|| histogram(black_box(eye)))
+    });
+    let t = otsu_threshold(&histogram(eye));
+    let mut bin = BinaryImage::new();
+    c.bench_function("uniform stage: binarise, one eye", |b| {
+        b.iter(|| bin.threshold(black_box(eye), 640, 240, t))
+    });
+    let (mut fg, mut bg) = (Labeller::new(), Labeller::new());
+    c.bench_function("uniform stage: label both polarities, one eye", |b| {
+        b.iter(|| {
+            black_box(fg.label_binary(&bin, 1, Connectivity::Eight).len());
+            black_box(bg.label_binary(&bin, 0, Connectivity::Four).len());
+        })
+    });
+    let mut tracer = Tracer::new();
+    c.bench_function("uniform stage: label + trace, one eye", |b| {
+        b.iter(|| black_box(tracer.trace(&bin).len()))
+    });
+}
+
+criterion_group!(benches, stereo, stages, uniform_stages);
 criterion_main!(benches);

@@ -51,6 +51,8 @@ pub struct Boundary {
     pub hole: Option<u32>,
     /// Index of the enclosing boundary: a hole's outer boundary, or the hole a component sits in.
     pub parent: Option<usize>,
+    /// Which of the tracer's point buffers holds the points.
+    lane: u8,
     start: usize,
     len: usize,
     sums: PolygonSums,
@@ -75,8 +77,13 @@ impl Boundary {
 pub struct Tracer {
     fg: Labeller,
     bg: Labeller,
-    points: Vec<(u32, u32)>,
+    /// Points of the boundaries traced in each of the two lanes.
+    points: [Vec<(u32, u32)>; 2],
     boundaries: Vec<Boundary>,
+    /// Where each boundary's trace starts, and the direction it comes from.
+    starts: Vec<((u32, u32), u8)>,
+    /// Each lane's points on their way to its buffer.
+    staging: Vec<Packed>,
     holes: Vec<(u32, u32)>,
     hole_boundary: Vec<Option<usize>>,
     outer_of: Vec<usize>,
@@ -95,8 +102,13 @@ impl Tracer {
         // A run starts at most every other pixel; components and holes are fewer than boundaries.
         self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
         self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
-        self.points.reserve(points);
+        // Either lane may end up with nearly all of an image's points.
+        for p in &mut self.points {
+            p.reserve(points);
+        }
+        self.staging.resize(2 * STAGED, 0);
         self.boundaries.reserve(boundaries);
+        self.starts.reserve(boundaries);
         self.holes.reserve(boundaries);
         self.hole_boundary.reserve(boundaries + 1);
         self.outer_of.reserve(boundaries);
@@ -105,8 +117,9 @@ impl Tracer {
     /// Traces every boundary of `bin`: for each foreground component in label order its
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
     pub fn trace(&mut self, bin: &BinaryImage) -> &[Boundary] {
-        self.points.clear();
+        self.points.iter_mut().for_each(Vec::clear);
         self.boundaries.clear();
+        self.starts.clear();
         self.fg.label_binary(bin, 1, Connectivity::Eight);
         self.bg.label_binary(bin, 0, Connectivity::Four);
         // Holes: background components clear of the border, grouped by the component around
@@ -124,40 +137,48 @@ impl Tracer {
             .resize(self.bg.components().len() + 1, None);
         let mut holes = self.holes.iter().peekable();
         self.outer_of.clear();
+        // First every boundary in its order with where its trace starts; the traces come after,
+        // two at a time.
+        let blank = |kind, component, hole, parent| Boundary {
+            kind,
+            component,
+            hole,
+            parent,
+            lane: 0,
+            start: 0,
+            len: 0,
+            sums: PolygonSums::default(),
+        };
         for c in self.fg.components() {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
-            let start = self.points.len();
-            let sums = trace_one(bin, c.first_pixel, 0, &mut self.points);
-            self.boundaries.push(Boundary {
-                kind: BoundaryKind::Outer,
-                component: c.label,
-                hole: None,
-                parent: None,
-                start,
-                len: self.points.len() - start,
-                sums,
-            });
+            self.starts.push((c.first_pixel, 0));
+            self.boundaries
+                .push(blank(BoundaryKind::Outer, c.label, None, None));
             while let Some(&&(component, hole)) = holes.peek() {
                 if component != c.label {
                     break;
                 }
                 holes.next();
                 let (hx, hy) = self.bg.components()[hole as usize - 1].first_pixel;
-                let start = self.points.len();
-                let sums = trace_one(bin, (hx - 1, hy), 4, &mut self.points);
                 self.hole_boundary[hole as usize] = Some(self.boundaries.len());
-                self.boundaries.push(Boundary {
-                    kind: BoundaryKind::Hole,
+                self.starts.push(((hx - 1, hy), 4));
+                self.boundaries.push(blank(
+                    BoundaryKind::Hole,
                     component,
-                    hole: Some(hole),
-                    parent: Some(outer),
-                    start,
-                    len: self.points.len() - start,
-                    sums,
-                });
+                    Some(hole),
+                    Some(outer),
+                ));
             }
         }
+        self.staging.resize(2 * STAGED, 0);
+        trace_all(
+            bin,
+            &self.starts,
+            &mut self.boundaries,
+            &mut self.points,
+            &mut self.staging,
+        );
         // A component whose first pixel has a hole to its west sits inside that hole.
         for (k, c) in self.fg.components().iter().enumerate() {
             let (x, y) = c.first_pixel;
@@ -184,7 +205,7 @@ impl Tracer {
     /// The points of a boundary, `(x, y)` pixel centres in tracing order (the start is not
     /// repeated at the end).
     pub fn points(&self, b: &Boundary) -> &[(u32, u32)] {
-        &self.points[b.start..b.start + b.len]
+        &self.points[usize::from(b.lane)][b.start..b.start + b.len]
     }
 
     /// The boundaries of the last trace.
@@ -272,60 +293,202 @@ fn three(px: &[u8], at: usize) -> usize {
 /// The 3x3 neighbourhood code of the pixel at buffer index `c` (see [`neighbour_bits`]).
 #[inline(always)]
 fn code(px: &[u8], stride: usize, c: usize) -> usize {
-    three(px, c - stride - 1) | three(px, c - 1) << 3 | three(px, c + stride - 1) << 6
+    // One range check for the three rows instead of one per row.
+    let w = &px[c - stride - 1..][..2 * stride + 4];
+    three(w, 0) | three(w, stride) << 3 | three(w, 2 * stride) << 6
 }
 
-/// Traces one boundary from `start`, whose background neighbour in direction `back` is where
-/// the trace comes from; appends the points and returns the polygon's sums.
-fn trace_one(
+/// A pixel position `(x, y)` packed as `x | y << 32`, so that a step is one add.
+type Packed = u64;
+
+/// The step in each direction as an addend to a [`Packed`] position (wrapping: a step west
+/// borrows nothing from `y`, because it only ever leaves a pixel with `x >= 1`).
+const STEP: [u64; 8] = {
+    let mut t = [0u64; 8];
+    let mut d = 0;
+    while d < 8 {
+        t[d] = ((DIRS[d].1 as i64) << 32).wrapping_add(DIRS[d].0 as i64) as u64;
+        d += 1;
+    }
+    t
+};
+
+/// [`BACK`] shifted to its place in a [`NEXT`] index.
+const BACK_INDEX: [usize; 8] = {
+    let mut t = [0; 8];
+    let mut d = 0;
+    while d < 8 {
+        t[d] = BACK[d] << 9;
+        d += 1;
+    }
+    t
+};
+
+/// One boundary's trace in progress.
+#[derive(Clone, Copy)]
+struct Walk {
+    /// Buffer index of the current pixel.
+    c: usize,
+    /// Direction of the step about to be taken.
+    d: usize,
+    /// The current pixel.
+    at: Packed,
+    /// Buffer index of the start pixel, and the direction first taken from it.
+    origin: usize,
+    first: usize,
+    sums: PolygonSums,
+}
+
+impl Walk {
+    /// A trace from `start`, whose background neighbour in direction `back` is where the trace
+    /// comes from; `None` for an isolated pixel (a boundary of one point and no area).
+    #[inline(always)]
+    fn new(bin: &BinaryImage, start: (u32, u32), back: usize) -> Option<Self> {
+        let origin = bin.index(start.0 as usize, start.1 as usize);
+        let first = usize::from(NEXT[(back & 7) << 9 | code(bin.padded(), bin.stride(), origin)]);
+        (first != 8).then_some(Self {
+            c: origin,
+            d: first,
+            at: u64::from(start.0) | u64::from(start.1) << 32,
+            origin,
+            first,
+            sums: PolygonSums::default(),
+        })
+    }
+
+    /// Takes one step and returns the pixel it lands on, or `None` when the trace is done.
+    #[inline(always)]
+    fn step(&mut self, px: &[u8], stride: usize, offset: &[isize; 8]) -> Option<Packed> {
+        let d = self.d;
+        self.c = self.c.wrapping_add_signed(offset[d]);
+        let from = self.at;
+        self.at = from.wrapping_add(STEP[d]);
+        // The moments ride along: the walk is bound by the latency of finding the next pixel
+        // (offset, neighbourhood, table), and these sums are independent of it.
+        let (x, y) = (i64::from(from as u32), i64::from((from >> 32) as u32));
+        let (dx, dy) = DIRS[d];
+        self.sums
+            .add_edge((x, y), (x + i64::from(dx), y + i64::from(dy)));
+        // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
+        // never says "isolated" here; the mask keeps the index in range regardless.
+        self.d = usize::from(NEXT[BACK_INDEX[d] | code(px, stride, self.c)]) & 7;
+        // Back at the start, leaving the way it first left: done (Jacob's criterion).
+        (self.c != self.origin || self.d != self.first).then_some(self.at)
+    }
+}
+
+/// Points on their way to a lane's buffer: pushing each onto the Vec would cost a capacity
+/// check and keep the loop's state in memory.
+struct Staged<'a> {
+    buf: &'a mut [Packed],
+    n: usize,
+}
+
+/// Points staged per lane before they go to the lane's buffer.
+const STAGED: usize = 256;
+
+impl Staged<'_> {
+    #[inline(always)]
+    fn push(&mut self, p: Packed, out: &mut Vec<(u32, u32)>) {
+        self.buf[self.n] = p;
+        self.n += 1;
+        if self.n == self.buf.len() {
+            self.flush(out);
+        }
+    }
+
+    #[inline(never)]
+    fn flush(&mut self, out: &mut Vec<(u32, u32)>) {
+        out.extend(
+            self.buf[..self.n]
+                .iter()
+                .map(|&p| (p as u32, (p >> 32) as u32)),
+        );
+        self.n = 0;
+    }
+}
+
+/// Traces the boundaries starting at `starts` (`boundaries[i]` from `starts[i]`), two at a
+/// time in two lanes, each lane appending its points to its own buffer.
+///
+/// One walk waits about 20 cycles a step on its chain of dependent loads (offset,
+/// neighbourhood, table); two independent walks interleaved in one loop overlap those waits.
+/// (Summing the moments afterwards over each boundary's points instead was slower: that loop
+/// has thirteen multiplies a point, and they all queue for one execution port.)
+fn trace_all(
     bin: &BinaryImage,
-    start: (u32, u32),
-    back: usize,
-    out: &mut Vec<(u32, u32)>,
-) -> PolygonSums {
+    starts: &[((u32, u32), u8)],
+    boundaries: &mut [Boundary],
+    points: &mut [Vec<(u32, u32)>; 2],
+    staging: &mut [Packed],
+) {
     // The border (and one spare byte at the end of the buffer) makes every neighbourhood read
     // of an image pixel a valid index.
     let px = bin.padded();
     let stride = bin.stride();
     let s = stride as isize;
     let offset: [isize; 8] = [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1];
-    let origin = bin.index(start.0 as usize, start.1 as usize);
-    out.push(start);
-    let mut sums = PolygonSums::default();
-    let first = usize::from(NEXT[(back & 7) << 9 | code(px, stride, origin)]);
-    if first == 8 {
-        return sums; // an isolated pixel
-    }
-    // Points go through a small buffer: pushing each onto the Vec would cost a capacity check
-    // and keep the loop's state in memory.
-    let mut buf = [(0u32, 0u32); 256];
-    let mut n = 0usize;
-    let (mut c, mut d) = (origin, first);
-    let (mut x, mut y) = (i64::from(start.0), i64::from(start.1));
-    loop {
-        c = c.wrapping_add_signed(offset[d]);
-        let (dx, dy) = DIRS[d];
-        let next = (x + i64::from(dx), y + i64::from(dy));
-        // The moments ride along: the loop is bound by the latency of finding the next pixel
-        // (load, table, offset), and these sums are independent of it.
-        sums.add_edge((x, y), next);
-        (x, y) = next;
-        // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
-        // never says "isolated" here; the mask keeps the index in range regardless.
-        d = usize::from(NEXT[BACK[d] << 9 | code(px, stride, c)]) & 7;
-        if c == origin && d == first {
-            // Back at the start, leaving the way it first left: done (Jacob's criterion).
-            break;
+    let [out0, out1] = points;
+    let mut next = 0;
+    // Starts the next boundary in a lane, finishing isolated pixels on the way: the boundary's
+    // index and its walk, or `None` when every boundary has been started.
+    let mut begin = |out: &mut Vec<(u32, u32)>, lane: u8, boundaries: &mut [Boundary]| {
+        while next < starts.len() {
+            let (start, back) = starts[next];
+            let b = &mut boundaries[next];
+            next += 1;
+            (b.lane, b.start, b.len) = (lane, out.len(), 1);
+            out.push(start);
+            if let Some(w) = Walk::new(bin, start, usize::from(back)) {
+                return Some((next - 1, w));
+            }
         }
-        buf[n] = (x as u32, y as u32);
-        n += 1;
-        if n == buf.len() {
-            out.extend_from_slice(&buf);
-            n = 0;
+        None
+    };
+    let finish =
+        |b: &mut Boundary, w: &Walk, staged: &mut Staged<'_>, out: &mut Vec<(u32, u32)>| {
+            staged.flush(out);
+            b.len = out.len() - b.start;
+            b.sums = w.sums;
+        };
+    let (buf_a, buf_b) = staging.split_at_mut(STAGED);
+    let mut sa = Staged { buf: buf_a, n: 0 };
+    let mut sb = Staged { buf: buf_b, n: 0 };
+    let mut a = begin(out0, 0, boundaries);
+    let mut b = begin(out1, 1, boundaries);
+    // Both lanes busy: step them in turn. The walks are taken out of their `Option`s while
+    // they run, so that their state can stay in registers.
+    while let (Some((ia, mut wa)), Some((ib, mut wb))) = (a, b) {
+        loop {
+            match wa.step(px, stride, &offset) {
+                Some(p) => sa.push(p, out0),
+                None => {
+                    finish(&mut boundaries[ia], &wa, &mut sa, out0);
+                    a = begin(out0, 0, boundaries);
+                    b = Some((ib, wb));
+                    break;
+                }
+            }
+            match wb.step(px, stride, &offset) {
+                Some(p) => sb.push(p, out1),
+                None => {
+                    finish(&mut boundaries[ib], &wb, &mut sb, out1);
+                    b = begin(out1, 1, boundaries);
+                    a = Some((ia, wa));
+                    break;
+                }
+            }
         }
     }
-    out.extend_from_slice(&buf[..n]);
-    sums
+    // Every boundary started: the lane still walking finishes alone.
+    for (lane, staged, out) in [(a, &mut sa, &mut *out0), (b, &mut sb, &mut *out1)] {
+        if let Some((i, mut w)) = lane {
+            while let Some(p) = w.step(px, stride, &offset) {
+                staged.push(p, out);
+            }
+            finish(&mut boundaries[i], &w, staged, out);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -412,10 +575,20 @@ mod tests {
         let mut t = Tracer::new();
         let bs = t.trace_mask(&im, w, h).to_vec();
         assert!(bs.len() > 10);
+        // The boundaries were traced two at a time: both lanes hold some.
+        assert!(bs.iter().any(|b| b.lane == 0) && bs.iter().any(|b| b.lane == 1));
         for b in &bs {
             let want = Moments::of_pixel_polygon(t.points(b));
             assert_eq!(b.area(), want.m00);
             assert_eq!(b.moments(), want);
+            // Each lane's points are whole boundaries: closed chains of 8-neighbours, every
+            // point a foreground pixel on the image.
+            let pts = t.points(b);
+            for (k, &(x, y)) in pts.iter().enumerate() {
+                let (nx, ny) = pts[(k + 1) % pts.len()];
+                assert!(x.abs_diff(nx) <= 1 && y.abs_diff(ny) <= 1, "{b:?} at {k}");
+                assert_eq!(im[y as usize * w + x as usize], 1);
+            }
         }
         // Long boundaries too (more points than the trace buffers at a time).
         let (w, h) = (400, 300);
