@@ -13,6 +13,9 @@ thread_local! {
     /// Allocations of exactly [`SIZED`] bytes.
     static SIZED_COUNT: Cell<usize> = const { Cell::new(0) };
     static SIZED: Cell<usize> = const { Cell::new(usize::MAX) };
+    /// Allocations of more than [`LARGE`] bytes.
+    static LARGE_COUNT: Cell<usize> = const { Cell::new(0) };
+    static LARGE: Cell<usize> = const { Cell::new(usize::MAX) };
 }
 
 fn note(size: usize) {
@@ -22,6 +25,9 @@ fn note(size: usize) {
             let _ = COUNT.try_with(|c| c.set(c.get() + 1));
             if SIZED.try_with(|s| s.get() == size).unwrap_or(false) {
                 let _ = SIZED_COUNT.try_with(|c| c.set(c.get() + 1));
+            }
+            if LARGE.try_with(|s| size > s.get()).unwrap_or(false) {
+                let _ = LARGE_COUNT.try_with(|c| c.set(c.get() + 1));
             }
         }
     });
@@ -70,6 +76,57 @@ fn sized_allocations(size: usize, f: impl FnOnce()) -> usize {
     f();
     ON.with(|on| on.set(false));
     SIZED_COUNT.with(|c| c.get())
+}
+
+/// Allocations of more than `size` bytes that `f` makes on this thread.
+fn large_allocations(size: usize, f: impl FnOnce()) -> usize {
+    LARGE.with(|s| s.set(size));
+    LARGE_COUNT.with(|c| c.set(0));
+    ON.with(|on| on.set(true));
+    f();
+    ON.with(|on| on.set(false));
+    LARGE.with(|s| s.set(usize::MAX));
+    LARGE_COUNT.with(|c| c.get())
+}
+
+#[test]
+fn a_recording_reopened_with_the_last_readers_buffers_allocates_no_chunk_buffer() {
+    use inflink::recording::{Item, ReadBuffers, RecordingReader};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join("stereo-multi.mcap");
+    // Every frame of one pass, handed back as it goes; the reader's buffers at the end.
+    let pass = |buffers: ReadBuffers, want: Option<&[Vec<u8>]>| {
+        let mut r = RecordingReader::open_with_buffers(&path, buffers).unwrap();
+        let mut seen = Vec::new();
+        while let Some(i) = r.next_item().unwrap() {
+            if let Item::Frame(f) = i {
+                match want {
+                    Some(w) => assert_eq!(f.bytes, w[seen.len()], "frame {}", seen.len()),
+                    None => seen.push(f.bytes.clone()),
+                }
+                if want.is_some() {
+                    seen.push(Vec::new());
+                }
+                r.recycle(f.bytes);
+            }
+        }
+        (seen, r.into_buffers())
+    };
+    let (frames, buffers) = pass(ReadBuffers::default(), None);
+    assert_eq!(frames.len(), 30);
+    // The file is one chunk of its 30 frames (9 MB decompressed); the LZ4 decoder's own
+    // block buffer is at most 4 MiB. Anything over 16 frames is a chunk buffer.
+    let large = 16 * frames[0].len();
+    let mut kept = None;
+    let reused = large_allocations(large, || kept = Some(pass(buffers, Some(&frames)).1));
+    assert_eq!(
+        reused, 0,
+        "reopening with the buffers allocated {reused} chunk buffers"
+    );
+    let fresh = large_allocations(large, || drop(pass(ReadBuffers::default(), Some(&frames))));
+    assert!(fresh > 0, "a fresh reader allocates its chunk buffer");
+    drop(kept);
 }
 
 #[test]

@@ -45,7 +45,7 @@ pub mod truth;
 mod writer;
 
 pub(crate) use reader::read_full;
-pub use reader::{CorruptChunk, Item, ReadReport, RecordingReader, Truncation};
+pub use reader::{CorruptChunk, Item, ReadBuffers, ReadReport, RecordingReader, Truncation};
 pub use truth::Truth;
 pub use writer::{ChunkCompression, FlushPolicy, RecordingWriter, WriterOptions};
 

@@ -155,6 +155,15 @@ const MAX_RECORD: u64 = 1 << 32;
 /// Largest decompressed chunk accepted (inflink writes at most 64 frames, about 20 MB).
 const MAX_CHUNK: u64 = 1 << 30;
 
+/// The buffers of a reader that is done, for the next reader of the same file to take over
+/// ([`RecordingReader::into_buffers`], [`RecordingReader::open_with_buffers`]): a looping
+/// replay then reads pass after pass without allocating (and zeroing) its chunk buffer anew.
+#[derive(Debug, Default)]
+pub struct ReadBuffers {
+    content: Vec<u8>,
+    spare: Vec<Vec<u8>>,
+}
+
 impl RecordingReader<BufReader<File>> {
     /// Opens a recording file and reads its metadata.
     ///
@@ -162,6 +171,17 @@ impl RecordingReader<BufReader<File>> {
     /// A one-line error naming the file if it cannot be read, is not MCAP, has no
     /// `/inflink/raw` channel, or lacks its device metadata.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordingError> {
+        Self::open_with_buffers(path, ReadBuffers::default())
+    }
+
+    /// [`RecordingReader::open`], reusing the buffers of an earlier reader.
+    ///
+    /// # Errors
+    /// As [`RecordingReader::open`].
+    pub fn open_with_buffers(
+        path: impl AsRef<Path>,
+        buffers: ReadBuffers,
+    ) -> Result<Self, RecordingError> {
         let path = path.as_ref().to_path_buf();
         let io = |source| RecordingError::Io {
             path: path.clone(),
@@ -169,7 +189,8 @@ impl RecordingReader<BufReader<File>> {
         };
         let file = File::open(&path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
-        Self::from_reader(BufReader::with_capacity(1 << 16, file), path, Some(len))
+        let src = BufReader::with_capacity(1 << 16, file);
+        Self::from_reader_with(src, path, Some(len), buffers)
     }
 }
 
@@ -179,10 +200,15 @@ impl<R: Read> RecordingReader<R> {
     ///
     /// # Errors
     /// As [`RecordingReader::open`].
-    pub fn from_reader(
+    pub fn from_reader(src: R, path: PathBuf, len: Option<u64>) -> Result<Self, RecordingError> {
+        Self::from_reader_with(src, path, len, ReadBuffers::default())
+    }
+
+    fn from_reader_with(
         mut src: R,
         path: PathBuf,
         len: Option<u64>,
+        buffers: ReadBuffers,
     ) -> Result<Self, RecordingError> {
         let mut magic = [0u8; 8];
         let got = read_full(&mut src, &mut magic).map_err(|source| RecordingError::Io {
@@ -211,9 +237,9 @@ impl<R: Read> RecordingReader<R> {
             report: ReadReport::default(),
             done: false,
             raw_channel_seen: false,
-            content: Vec::new(),
+            content: buffers.content,
             zstd: None,
-            spare: Vec::new(),
+            spare: buffers.spare,
             chunk: (0, 0),
         };
         // Read until the first frame is buffered (or the data ends), so that the header is known.
@@ -259,6 +285,14 @@ impl<R: Read> RecordingReader<R> {
     /// Problems met so far; complete once [`RecordingReader::next_item`] has returned `None`.
     pub fn report(&self) -> &ReadReport {
         &self.report
+    }
+
+    /// Ends this reader, keeping its buffers for the next (see [`ReadBuffers`]).
+    pub fn into_buffers(self) -> ReadBuffers {
+        ReadBuffers {
+            content: self.content,
+            spare: self.spare,
+        }
     }
 
     /// Gives back the bytes of a frame this reader returned, to hold a later frame: a replay
@@ -409,9 +443,9 @@ impl<R: Read> RecordingReader<R> {
         let data = &data[..header.compressed_size as usize];
         let size = header.uncompressed_size as usize;
         // Nothing is queued from the previous chunk any more (chunks are read only once the
-        // queue is empty): free it before decoding the next.
-        self.content = Vec::new();
-        let mut content = Vec::new();
+        // queue is empty): its buffer takes the next one. A fresh buffer per chunk cost a
+        // page-faulting allocation and a memset of megabytes each time.
+        let mut content = std::mem::take(&mut self.content);
         let decode_error = self.decompress_whole(&header.compression, data, size, &mut content);
         self.chunk = (content.as_ptr() as usize, content.len());
         self.check_chunk(start, &content, decode_error, &header, corrupt);
@@ -433,9 +467,13 @@ impl<R: Read> RecordingReader<R> {
         content: &mut Vec<u8>,
     ) -> Option<String> {
         if compression == "lz4" && size <= BULK_LIMIT {
-            // Zeroed first (the decoder writes only into initialised bytes): a memset is a
-            // small part of the decoding.
-            content.resize(size, 0);
+            // The decoder writes only into initialised bytes: the previous chunk's are, and
+            // only what this chunk needs beyond them is zeroed.
+            if content.len() >= size {
+                content.truncate(size);
+            } else {
+                content.resize(size, 0);
+            }
             let mut frame = lz4_flex::frame::FrameDecoder::new(data);
             if frame.read_exact(content).is_ok() && matches!(frame.read(&mut [0u8]), Ok(0)) {
                 return None;

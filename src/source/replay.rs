@@ -115,7 +115,10 @@ fn read_ahead(
         if tx.send(Read::End(problems)).is_err() || !looping {
             return;
         }
-        reader = match import::open(&path, &import) {
+        // The next pass takes over this one's buffers: a short recording looped is reopened
+        // hundreds of times a second.
+        let buffers = reader.into_buffers();
+        reader = match import::open_reusing(&path, &import, buffers) {
             Ok(r) => r,
             Err(e) => {
                 let _ = tx.send(Read::Error(e));

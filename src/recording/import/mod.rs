@@ -19,7 +19,7 @@ pub mod usbmon;
 pub mod uvc_capture;
 pub mod v4l2_raw;
 
-use super::{Item, RecordingError, RecordingHeader, RecordingReader};
+use super::{Item, ReadBuffers, RecordingError, RecordingHeader, RecordingReader};
 use crate::camera::Calibration;
 use crate::frame::PixelLayout;
 use crate::geometry::LinkGeometry;
@@ -292,6 +292,12 @@ pub trait FrameFile: Send {
     fn channels(&self) -> Vec<String> {
         Vec::new()
     }
+
+    /// Ends reading, keeping the buffers a reader of the same file can take over (see
+    /// [`open_reusing`]; only recordings have any).
+    fn into_buffers(self: Box<Self>) -> ReadBuffers {
+        ReadBuffers::default()
+    }
 }
 
 impl<R: Read + Send> FrameFile for RecordingReader<R> {
@@ -306,6 +312,9 @@ impl<R: Read + Send> FrameFile for RecordingReader<R> {
     }
     fn problems(&self) -> Vec<String> {
         self.report().problems()
+    }
+    fn into_buffers(self: Box<Self>) -> ReadBuffers {
+        RecordingReader::into_buffers(*self)
     }
     fn kind(&self) -> FileKind {
         FileKind::Mcap
@@ -399,6 +408,23 @@ impl Input {
 /// [`RecordingError`] naming the file and what is wrong with it.
 pub fn open(path: &Path, options: &ImportOptions) -> Result<Box<dyn FrameFile>, RecordingError> {
     open_input(&Input::Path(path.to_path_buf()), options)
+}
+
+/// [`open`] again, for a file read before: a recording takes over the buffers the last reader
+/// left ([`FrameFile::into_buffers`]).
+///
+/// # Errors
+/// As [`open`].
+pub fn open_reusing(
+    path: &Path,
+    options: &ImportOptions,
+    buffers: ReadBuffers,
+) -> Result<Box<dyn FrameFile>, RecordingError> {
+    let input = Input::Path(path.to_path_buf());
+    match input.kind()? {
+        FileKind::Mcap => Ok(Box::new(RecordingReader::open_with_buffers(path, buffers)?)),
+        _ => open_input(&input, options),
+    }
 }
 
 /// [`open`] for an [`Input`].
