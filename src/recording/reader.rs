@@ -116,6 +116,8 @@ pub struct RecordingReader<R: Read = BufReader<File>> {
     report: ReadReport,
     done: bool,
     raw_channel_seen: bool,
+    /// The body of the record being read (a chunk's compressed data).
+    record: Vec<u8>,
     /// The decompressed chunk the queued frames are in.
     content: Vec<u8>,
     /// One zstd context for every chunk, and frame buffers handed back through
@@ -160,6 +162,7 @@ const MAX_CHUNK: u64 = 1 << 30;
 /// replay then reads pass after pass without allocating (and zeroing) its chunk buffer anew.
 #[derive(Debug, Default)]
 pub struct ReadBuffers {
+    record: Vec<u8>,
     content: Vec<u8>,
     spare: Vec<Vec<u8>>,
 }
@@ -237,6 +240,7 @@ impl<R: Read> RecordingReader<R> {
             report: ReadReport::default(),
             done: false,
             raw_channel_seen: false,
+            record: buffers.record,
             content: buffers.content,
             zstd: None,
             spare: buffers.spare,
@@ -290,6 +294,7 @@ impl<R: Read> RecordingReader<R> {
     /// Ends this reader, keeping its buffers for the next (see [`ReadBuffers`]).
     pub fn into_buffers(self) -> ReadBuffers {
         ReadBuffers {
+            record: self.record,
             content: self.content,
             spare: self.spare,
         }
@@ -370,10 +375,18 @@ impl<R: Read> RecordingReader<R> {
             return Ok(());
         }
         let want = len.min(cap) as usize;
-        // A fresh buffer per record (and per chunk below): a chunk is megabytes, and a large
-        // buffer freed goes back to the OS, where one kept would hold the peak memory up.
-        let mut body = vec![0u8; want];
-        self.read_record(start, opcode, len, &mut body)
+        // One buffer for every record, grown to the largest (a chunk, megabytes): a fresh one
+        // per record cost an allocation, page faults and zeroing each time, and measured no
+        // lower in peak memory. Only the part beyond what it held before is zeroed.
+        let mut body = std::mem::take(&mut self.record);
+        if body.len() >= want {
+            body.truncate(want);
+        } else {
+            body.resize(want, 0);
+        }
+        let result = self.read_record(start, opcode, len, &mut body);
+        self.record = body;
+        result
     }
 
     /// Reads the body of a record whose header [`RecordingReader::step`] read into `body`
