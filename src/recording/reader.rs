@@ -375,31 +375,30 @@ impl<R: Read> RecordingReader<R> {
             return Ok(());
         }
         let want = len.min(cap) as usize;
-        // One buffer for every record, grown to the largest (a chunk, megabytes): a fresh one
-        // per record cost an allocation, page faults and zeroing each time, and measured no
-        // lower in peak memory. Only the part beyond what it held before is zeroed.
-        let mut body = std::mem::take(&mut self.record);
-        if body.len() >= want {
-            body.truncate(want);
-        } else {
-            body.resize(want, 0);
+        // One buffer for every record, grown to the largest (a chunk, megabytes) and never
+        // shrunk, so that it is zeroed only as it grows: a fresh one per record cost an
+        // allocation, page faults and zeroing each time, and measured no lower in peak memory.
+        let mut buf = std::mem::take(&mut self.record);
+        if buf.len() < want {
+            buf.resize(want, 0);
         }
-        let result = self.read_record(start, opcode, len, &mut body);
-        self.record = body;
+        let result = self
+            .read(&mut buf[..want])
+            .and_then(|got| self.read_record(start, opcode, len, &buf[..got]));
+        self.record = buf;
         result
     }
 
-    /// Reads the body of a record whose header [`RecordingReader::step`] read into `body`
-    /// (sized to what the file should hold) and queues what it holds.
+    /// Queues what a record holds, given the `body` read after the header
+    /// [`RecordingReader::step`] read (shorter than `len` when the file ends first).
     fn read_record(
         &mut self,
         start: u64,
         opcode: u8,
         len: u64,
-        body: &mut Vec<u8>,
+        body: &[u8],
     ) -> Result<(), RecordingError> {
-        let got = self.read(body)?;
-        body.truncate(got);
+        let got = body.len();
         let complete = got as u64 == len;
         match opcode {
             op::CHUNK => self.chunk(start, body, complete)?,
