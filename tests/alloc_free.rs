@@ -10,12 +10,9 @@ struct Counting;
 thread_local! {
     static ON: Cell<bool> = const { Cell::new(false) };
     static COUNT: Cell<usize> = const { Cell::new(0) };
-    /// Allocations of exactly [`SIZED`] bytes.
+    /// Allocations with a size in [`SIZES`].
     static SIZED_COUNT: Cell<usize> = const { Cell::new(0) };
-    static SIZED: Cell<usize> = const { Cell::new(usize::MAX) };
-    /// Allocations of more than [`LARGE`] bytes.
-    static LARGE_COUNT: Cell<usize> = const { Cell::new(0) };
-    static LARGE: Cell<usize> = const { Cell::new(usize::MAX) };
+    static SIZES: Cell<(usize, usize)> = const { Cell::new((usize::MAX, 0)) };
 }
 
 fn note(size: usize) {
@@ -23,11 +20,9 @@ fn note(size: usize) {
     let _ = ON.try_with(|on| {
         if on.get() {
             let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            if SIZED.try_with(|s| s.get() == size).unwrap_or(false) {
+            let in_range = SIZES.try_with(|s| (s.get().0..=s.get().1).contains(&size));
+            if in_range.unwrap_or(false) {
                 let _ = SIZED_COUNT.try_with(|c| c.set(c.get() + 1));
-            }
-            if LARGE.try_with(|s| size > s.get()).unwrap_or(false) {
-                let _ = LARGE_COUNT.try_with(|c| c.set(c.get() + 1));
             }
         }
     });
@@ -68,25 +63,25 @@ fn allocations(f: impl FnOnce()) -> usize {
     COUNT.with(|c| c.get())
 }
 
-/// Allocations of exactly `size` bytes that `f` makes on this thread.
-fn sized_allocations(size: usize, f: impl FnOnce()) -> usize {
-    SIZED.with(|s| s.set(size));
+/// Allocations of `min..=max` bytes that `f` makes on this thread.
+fn allocations_of(min: usize, max: usize, f: impl FnOnce()) -> usize {
+    SIZES.with(|s| s.set((min, max)));
     SIZED_COUNT.with(|c| c.set(0));
     ON.with(|on| on.set(true));
     f();
     ON.with(|on| on.set(false));
+    SIZES.with(|s| s.set((usize::MAX, 0)));
     SIZED_COUNT.with(|c| c.get())
+}
+
+/// Allocations of exactly `size` bytes that `f` makes on this thread.
+fn sized_allocations(size: usize, f: impl FnOnce()) -> usize {
+    allocations_of(size, size, f)
 }
 
 /// Allocations of more than `size` bytes that `f` makes on this thread.
 fn large_allocations(size: usize, f: impl FnOnce()) -> usize {
-    LARGE.with(|s| s.set(size));
-    LARGE_COUNT.with(|c| c.set(0));
-    ON.with(|on| on.set(true));
-    f();
-    ON.with(|on| on.set(false));
-    LARGE.with(|s| s.set(usize::MAX));
-    LARGE_COUNT.with(|c| c.get())
+    allocations_of(size + 1, usize::MAX, f)
 }
 
 #[test]

@@ -480,12 +480,8 @@ impl<R: Read> RecordingReader<R> {
     ) -> Option<String> {
         if compression == "lz4" && size <= BULK_LIMIT {
             // The decoder writes only into initialised bytes: the previous chunk's are, and
-            // only what this chunk needs beyond them is zeroed.
-            if content.len() >= size {
-                content.truncate(size);
-            } else {
-                content.resize(size, 0);
-            }
+            // `resize` zeroes only what this chunk needs beyond them.
+            content.resize(size, 0);
             let mut frame = lz4_flex::frame::FrameDecoder::new(data);
             if frame.read_exact(content).is_ok() && matches!(frame.read(&mut [0u8]), Ok(0)) {
                 return None;

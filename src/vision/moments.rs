@@ -58,22 +58,6 @@ impl PolygonSums {
         a[5] = a[5].wrapping_add(c.wrapping_mul(y0 * sy + y1 * y1));
     }
 
-    /// The sums of the closed polygon through pixel centres `points`.
-    #[inline]
-    pub(crate) fn of_points(points: &[(u32, u32)]) -> Self {
-        let mut sums = Self::default();
-        let Some(&last) = points.last() else {
-            return sums;
-        };
-        let mut prev = (i64::from(last.0), i64::from(last.1));
-        for &(x, y) in points {
-            let here = (i64::from(x), i64::from(y));
-            sums.add_edge(prev, here);
-            prev = here;
-        }
-        sums
-    }
-
     /// Twice the polygon's signed area.
     pub(crate) fn area2(&self) -> i64 {
         self.0[0]
@@ -117,7 +101,17 @@ impl Moments {
     /// arithmetic (the same sums, so the same values, rounded once at the end); exact for
     /// points within an image of up to [`crate::vision::MAX_SIDE`] pixels a side.
     pub fn of_pixel_polygon(points: &[(u32, u32)]) -> Self {
-        PolygonSums::of_points(points).moments()
+        let Some(&last) = points.last() else {
+            return Self::default();
+        };
+        let mut sums = PolygonSums::default();
+        let mut prev = (i64::from(last.0), i64::from(last.1));
+        for &(x, y) in points {
+            let here = (i64::from(x), i64::from(y));
+            sums.add_edge(prev, here);
+            prev = here;
+        }
+        sums.moments()
     }
 
     fn of_path(points: impl ExactSizeIterator<Item = (f64, f64)> + Clone) -> Self {

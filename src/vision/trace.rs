@@ -83,7 +83,7 @@ pub struct Tracer {
     /// Where each boundary's trace starts, and the direction it comes from.
     starts: Vec<((u32, u32), u8)>,
     /// Each lane's points on their way to its buffer.
-    staging: Vec<Packed>,
+    staging: Vec<(u32, u32)>,
     holes: Vec<(u32, u32)>,
     hole_boundary: Vec<Option<usize>>,
     outer_of: Vec<usize>,
@@ -106,7 +106,7 @@ impl Tracer {
         for p in &mut self.points {
             p.reserve(points);
         }
-        self.staging.resize(2 * STAGED, 0);
+        self.staging.resize(2 * STAGED, (0, 0));
         self.boundaries.reserve(boundaries);
         self.starts.reserve(boundaries);
         self.holes.reserve(boundaries);
@@ -171,7 +171,7 @@ impl Tracer {
                 ));
             }
         }
-        self.staging.resize(2 * STAGED, 0);
+        self.staging.resize(2 * STAGED, (0, 0));
         trace_all(
             bin,
             &self.starts,
@@ -298,32 +298,6 @@ fn code(px: &[u8], stride: usize, c: usize) -> usize {
     three(w, 0) | three(w, stride) << 3 | three(w, 2 * stride) << 6
 }
 
-/// A pixel position `(x, y)` packed as `x | y << 32`, so that a step is one add.
-type Packed = u64;
-
-/// The step in each direction as an addend to a [`Packed`] position (wrapping: a step west
-/// borrows nothing from `y`, because it only ever leaves a pixel with `x >= 1`).
-const STEP: [u64; 8] = {
-    let mut t = [0u64; 8];
-    let mut d = 0;
-    while d < 8 {
-        t[d] = ((DIRS[d].1 as i64) << 32).wrapping_add(DIRS[d].0 as i64) as u64;
-        d += 1;
-    }
-    t
-};
-
-/// [`BACK`] shifted to its place in a [`NEXT`] index.
-const BACK_INDEX: [usize; 8] = {
-    let mut t = [0; 8];
-    let mut d = 0;
-    while d < 8 {
-        t[d] = BACK[d] << 9;
-        d += 1;
-    }
-    t
-};
-
 /// One boundary's trace in progress.
 #[derive(Clone, Copy)]
 struct Walk {
@@ -332,7 +306,8 @@ struct Walk {
     /// Direction of the step about to be taken.
     d: usize,
     /// The current pixel.
-    at: Packed,
+    x: i64,
+    y: i64,
     /// Buffer index of the start pixel, and the direction first taken from it.
     origin: usize,
     first: usize,
@@ -349,7 +324,8 @@ impl Walk {
         (first != 8).then_some(Self {
             c: origin,
             d: first,
-            at: u64::from(start.0) | u64::from(start.1) << 32,
+            x: i64::from(start.0),
+            y: i64::from(start.1),
             origin,
             first,
             sums: PolygonSums::default(),
@@ -358,29 +334,27 @@ impl Walk {
 
     /// Takes one step and returns the pixel it lands on, or `None` when the trace is done.
     #[inline(always)]
-    fn step(&mut self, px: &[u8], stride: usize, offset: &[isize; 8]) -> Option<Packed> {
+    fn step(&mut self, px: &[u8], stride: usize, offset: &[isize; 8]) -> Option<(u32, u32)> {
         let d = self.d;
         self.c = self.c.wrapping_add_signed(offset[d]);
-        let from = self.at;
-        self.at = from.wrapping_add(STEP[d]);
+        let (dx, dy) = DIRS[d];
+        let next = (self.x + i64::from(dx), self.y + i64::from(dy));
         // The moments ride along: the walk is bound by the latency of finding the next pixel
         // (offset, neighbourhood, table), and these sums are independent of it.
-        let (x, y) = (i64::from(from as u32), i64::from((from >> 32) as u32));
-        let (dx, dy) = DIRS[d];
-        self.sums
-            .add_edge((x, y), (x + i64::from(dx), y + i64::from(dy)));
+        self.sums.add_edge((self.x, self.y), next);
+        (self.x, self.y) = next;
         // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
         // never says "isolated" here; the mask keeps the index in range regardless.
-        self.d = usize::from(NEXT[BACK_INDEX[d] | code(px, stride, self.c)]) & 7;
+        self.d = usize::from(NEXT[BACK[d] << 9 | code(px, stride, self.c)]) & 7;
         // Back at the start, leaving the way it first left: done (Jacob's criterion).
-        (self.c != self.origin || self.d != self.first).then_some(self.at)
+        (self.c != self.origin || self.d != self.first).then_some((next.0 as u32, next.1 as u32))
     }
 }
 
 /// Points on their way to a lane's buffer: pushing each onto the Vec would cost a capacity
 /// check and keep the loop's state in memory.
 struct Staged<'a> {
-    buf: &'a mut [Packed],
+    buf: &'a mut [(u32, u32)],
     n: usize,
 }
 
@@ -389,7 +363,7 @@ const STAGED: usize = 256;
 
 impl Staged<'_> {
     #[inline(always)]
-    fn push(&mut self, p: Packed, out: &mut Vec<(u32, u32)>) {
+    fn push(&mut self, p: (u32, u32), out: &mut Vec<(u32, u32)>) {
         self.buf[self.n] = p;
         self.n += 1;
         if self.n == self.buf.len() {
@@ -399,11 +373,7 @@ impl Staged<'_> {
 
     #[inline(never)]
     fn flush(&mut self, out: &mut Vec<(u32, u32)>) {
-        out.extend(
-            self.buf[..self.n]
-                .iter()
-                .map(|&p| (p as u32, (p >> 32) as u32)),
-        );
+        out.extend_from_slice(&self.buf[..self.n]);
         self.n = 0;
     }
 }
@@ -420,7 +390,7 @@ fn trace_all(
     starts: &[((u32, u32), u8)],
     boundaries: &mut [Boundary],
     points: &mut [Vec<(u32, u32)>; 2],
-    staging: &mut [Packed],
+    staging: &mut [(u32, u32)],
 ) {
     // The border (and one spare byte at the end of the buffer) makes every neighbourhood read
     // of an image pixel a valid index.

@@ -420,11 +420,7 @@ pub fn open_reusing(
     options: &ImportOptions,
     buffers: ReadBuffers,
 ) -> Result<Box<dyn FrameFile>, RecordingError> {
-    let input = Input::Path(path.to_path_buf());
-    match input.kind()? {
-        FileKind::Mcap => Ok(Box::new(RecordingReader::open_with_buffers(path, buffers)?)),
-        _ => open_input(&input, options),
-    }
+    open_input_with(&Input::Path(path.to_path_buf()), options, buffers)
 }
 
 /// [`open`] for an [`Input`].
@@ -435,9 +431,18 @@ pub fn open_input(
     input: &Input,
     options: &ImportOptions,
 ) -> Result<Box<dyn FrameFile>, RecordingError> {
+    open_input_with(input, options, ReadBuffers::default())
+}
+
+/// [`open_input`], a recording file taking over `buffers`.
+fn open_input_with(
+    input: &Input,
+    options: &ImportOptions,
+    buffers: ReadBuffers,
+) -> Result<Box<dyn FrameFile>, RecordingError> {
     Ok(match input.kind()? {
         FileKind::Mcap => match input {
-            Input::Path(p) => Box::new(RecordingReader::open(p)?),
+            Input::Path(p) => Box::new(RecordingReader::open_with_buffers(p, buffers)?),
             Input::Bytes(name, b) => Box::new(RecordingReader::from_reader(
                 std::io::Cursor::new(b.clone()),
                 PathBuf::from(name),
