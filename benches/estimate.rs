@@ -48,8 +48,12 @@ fn estimate(c: &mut Criterion) {
             b.iter(|| {
                 let f = &test.frames[k % test.frames.len()];
                 k += 1;
-                let w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-                black_box(contact.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc));
+                // As the pipeline does it: the contact from the bend, then the bend refitted
+                // and the direction read again when a contact is reported.
+                let mut w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
+                let mut e = contact.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+                contact.refine(&model.whole, &mut buf, &mut w, g, &mut e, &mut sc);
+                black_box((w, e));
             })
         },
     );

@@ -278,13 +278,11 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
     );
     let mut all = |count: &mut usize| {
         for f in &test.frames {
-            let e = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-            *count += e.rings_used;
             for rule in &model.contact {
-                *count += usize::from(
-                    rule.estimate_observed(&cal.eyes, f, g, &e.curve, &mut sc)
-                        .detected,
-                );
+                let mut e = model.whole.estimate(cal, &f.eyes, g, &mut buf);
+                let mut c = rule.estimate_observed(&cal.eyes, f, g, &e.curve, &mut sc);
+                rule.refine(&model.whole, &mut buf, &mut e, g, &mut c, &mut sc);
+                *count += e.rings_used + usize::from(c.detected);
             }
             for emp in &model.empirical {
                 emp.estimate(&f.eyes, g, &mut pts);

@@ -241,6 +241,59 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
 }
 
 #[test]
+fn a_contacts_direction_read_again_holds_under_the_same_bend_and_follows_a_better_one() {
+    use inflink::estimate::contact::{ContactScratch, angle_between};
+    use inflink::estimate::curve::{Curve, CurveKind};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join("stereo.json");
+    let m = Model::load(&path).unwrap();
+    let (rule, paper) = (&m.contact[1], &m.contact[0]);
+    let ds = Dataset::load(&[rec("stereo-contact.mcap")], None, &mut || {}).unwrap();
+    let (g, cal) = (&ds.geometry, &ds.calibration);
+    let (mut buf, mut sc) = (Scratch::default(), ContactScratch::default());
+    let mut checked = 0;
+    for f in &ds.frames {
+        let w = m.whole.estimate(cal, &f.eyes, g, &mut buf);
+        let first = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+        if !first.detected || !f.truth.contact.present {
+            continue;
+        }
+        // Under the bend it was estimated with, the kept shape gives the same direction: the
+        // measured eccentricity and third moments were kept whole.
+        let mut again = first;
+        rule.redirect(&w.curve, &mut sc, &mut again);
+        assert!(
+            angle_between(again.direction, first.direction) < 1e-12,
+            "{again:?} vs {first:?}"
+        );
+        // Under the true bend (the cantilever family through the true stations) the direction
+        // is the dent's: near the truth, and only the direction changes.
+        let truth: Vec<_> = f
+            .truth
+            .deflection
+            .iter()
+            .map(|d| (d.s, d.x, d.y, 1.0))
+            .collect();
+        let true_curve = Curve::fit(CurveKind::Cantilever { length: g.length }, &truth);
+        rule.redirect(&true_curve, &mut sc, &mut again);
+        let t = f.truth.contact.direction.unwrap();
+        assert!(angle_between(again.direction, t) < 0.1, "{again:?} vs {t}");
+        assert_eq!(
+            (again.s, again.detected, again.confidence),
+            (first.s, true, first.confidence)
+        );
+        // The paper's rule reads no bend: nothing changes.
+        let mut p = paper.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+        let before = p;
+        paper.redirect(&true_curve, &mut sc, &mut p);
+        assert_eq!(p, before);
+        checked += 1;
+    }
+    assert!(checked >= 10, "{checked} contacts checked");
+}
+
+#[test]
 fn the_contact_rule_gets_the_same_third_moments_from_every_path() {
     // The pipeline works an edge's third moments out on request from the eye's processor
     // (the worker's for the second eye with --parallel-eyes); training and eval read them

@@ -2,8 +2,9 @@
 
 use anyhow::bail;
 use clap::Args;
+use inflink::estimate::contact::ContactRule;
 use inflink::estimate::curve::Curve;
-use inflink::estimate::dataset::Dataset;
+use inflink::estimate::dataset::{Dataset, Observed};
 use inflink::estimate::eval::{BendingRow, ContactRow, CurveError, curve_error};
 use inflink::estimate::model::{CameraKey, Model};
 use inflink::frame::PixelLayout;
@@ -114,20 +115,21 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     let mut buf = inflink::estimate::whole::Scratch::default();
     let mut sc = inflink::estimate::contact::ContactScratch::default();
-    // inflink's bending as the pipeline makes it: fitted again without the dented rings when
-    // inflink's contact rule reports a contact.
-    rows.push(score(&ds, "inflink", |i| {
-        let f = &ds.frames[i];
-        let mut w = model.whole.estimate(&ds.calibration, &f.eyes, g, &mut buf);
-        if let Some(rule) = model.contact.get(1) {
-            let c = rule.estimate_observed(&ds.calibration.eyes, f, g, &w.curve, &mut sc);
-            if c.detected {
-                let half = rule.location_halfwidth;
-                model.whole.refit_without(&mut buf, &mut w, g, c.s, half);
-            }
-        }
-        w.curve
-    }));
+    // Bend and contact as the pipeline makes them: the contact from the bend, then, when one
+    // is reported, the bend fitted again without the dented rings and (inflink's rule) the
+    // direction read again under it.
+    let cal = &ds.calibration;
+    let mut estimate = |rule: &ContactRule, f: &Observed| {
+        let mut w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
+        let mut c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+        rule.refine(&model.whole, &mut buf, &mut w, g, &mut c, &mut sc);
+        (w, c)
+    };
+    if let Some(rule) = model.contact.get(1) {
+        rows.push(score(&ds, "inflink", |i| {
+            estimate(rule, &ds.frames[i]).0.curve
+        }));
+    }
     let mut contact_rows = Vec::new();
     // Which frames the last (inflink's) rule reports a contact in, for the profile figure.
     let mut detected = vec![false; ds.frames.len()];
@@ -136,11 +138,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let mut times = Vec::with_capacity(ds.frames.len());
         for f in &ds.frames {
             let t0 = Instant::now();
-            let curve = model
-                .whole
-                .estimate(&ds.calibration, &f.eyes, g, &mut buf)
-                .curve;
-            let e = rule.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
+            let (_, e) = estimate(rule, f);
             times.push(t0.elapsed().as_secs_f64());
             pairs.push((e, f.truth.contact));
         }

@@ -29,7 +29,7 @@
 use super::curve::Curve;
 use super::dataset::{Dataset, Observed};
 use super::paper::{Empirical, Variant};
-use super::whole::{Scratch, WholeLink};
+use super::whole::{Scratch, WholeEstimate, WholeLink};
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
 use crate::vision::{EyeMarkers, Features, Found, ThirdMoments};
@@ -191,6 +191,12 @@ struct Residual {
     /// Measured minus expected targets (see [`targets`]); the third-moment part is filled
     /// for the peak boundary only.
     r: [f64; TARGETS],
+    /// The measured targets, kept so that the residual can be worked out again under another
+    /// bend ([`ContactRule::redirect`]); the third-moment part is filled with `r`'s, and
+    /// `None` where the moments were not to be had.
+    measured: [f64; TARGETS],
+    /// Whether the third-moment part of `measured` is there.
+    third: bool,
     /// The boundary's training scatter of eccentricity and of third moments.
     sigma: [f64; 2],
 }
@@ -234,6 +240,8 @@ pub struct ContactScratch {
     /// inflink's rule: each boundary's residual, every eye's, kept for the direction of the
     /// peak.
     residuals: Vec<Residual>,
+    /// The boundary id of the last reported contact's peak (inflink's rule).
+    peak: Option<usize>,
 }
 
 impl ContactScratch {
@@ -246,6 +254,7 @@ impl ContactScratch {
             profile: Vec::with_capacity(n),
             combined: Vec::with_capacity(n),
             residuals: Vec::with_capacity(n),
+            peak: None,
         }
     }
 
@@ -378,6 +387,7 @@ impl ContactRule {
     ) -> ContactEstimate {
         sc.profile.clear();
         sc.residuals.clear();
+        sc.peak = None;
         for (e, m) in eyes.iter().enumerate() {
             let Some(eye) = cal.get(e) else { continue };
             for (id, s, f) in boundaries(m, g) {
@@ -393,6 +403,8 @@ impl ContactRule {
                         let x = regressors(curve, s);
                         let e2 = eccentricity(f, eye);
                         let mut r = [0.0; TARGETS];
+                        let mut measured = [0.0; TARGETS];
+                        measured[..2].copy_from_slice(&e2);
                         r[0] = e2[0] - model.expected(0, &x);
                         r[1] = e2[1] - model.expected(1, &x);
                         sc.residuals.push(Residual {
@@ -401,6 +413,8 @@ impl ContactRule {
                             s,
                             area: f.area * eye.fx / eye.fy,
                             r,
+                            measured,
+                            third: false,
                             sigma: model.sigma,
                         });
                         model.strength(&r)
@@ -449,6 +463,7 @@ impl ContactRule {
             // The third moments come from the edge's points: only worked out for a contact
             // that is reported.
             Rule::Inflink if detected => {
+                sc.peak = Some(id);
                 self.fill_third(cal, curve, third, &mut sc.residuals, id);
                 Self::residual_direction(&sc.residuals, id)
             }
@@ -502,6 +517,53 @@ impl ContactRule {
         self.estimate(cal, &f.eyes, g, curve, &|e, id| f.third_moments(e, id), sc)
     }
 
+    /// What a reported contact `c` changes: `est`, whose curve `c` was estimated from, is
+    /// fitted again without the dented rings ([`WholeLink::refit_without`]; `wbuf` holds the
+    /// points of the [`WholeLink::estimate`] that made `est`), and inflink's rule reads the
+    /// direction again under the refitted curve ([`ContactRule::redirect`] with the `sc` the
+    /// estimate used). The place and the decision stay the first estimate's.
+    ///
+    /// Why again: a dent pulls the first curve towards it, and the peak edge's shape without
+    /// contact is predicted from that curve; under the refitted one the residual is the
+    /// dent's alone (measured in the README's contact section). The place is not read again:
+    /// the bump fitted under the refitted curve placed contacts worse.
+    pub fn refine(
+        &self,
+        whole: &WholeLink,
+        wbuf: &mut Scratch,
+        est: &mut WholeEstimate,
+        g: &LinkGeometry,
+        c: &mut ContactEstimate,
+        sc: &mut ContactScratch,
+    ) {
+        if c.detected && whole.refit_without(wbuf, est, g, c.s, self.location_halfwidth) {
+            self.redirect(&est.curve, sc, c);
+        }
+    }
+
+    /// Reads the direction of `c`, just reported by [`ContactRule::estimate`] with `sc`, again
+    /// under `curve`: the peak edge's residual worked out anew from the measured shape kept in
+    /// `sc` (nothing is measured again). Nothing changes for the paper's rule, whose direction
+    /// does not depend on the bend, or when no contact was reported.
+    pub fn redirect(&self, curve: &Curve, sc: &mut ContactScratch, c: &mut ContactEstimate) {
+        let (Rule::Inflink, true, Some(id)) = (self.rule, c.detected, sc.peak) else {
+            return;
+        };
+        for p in sc.residuals.iter_mut().filter(|p| p.id == id) {
+            let Some(Some(model)) = self.shapes.get(p.eye).and_then(|v| v.get(id)) else {
+                continue;
+            };
+            let x = regressors(curve, p.s);
+            let parts = if p.third { TARGETS } else { 2 };
+            for k in 0..parts {
+                p.r[k] = p.measured[k] - model.expected(k, &x);
+            }
+        }
+        if let Some(d) = Self::residual_direction(&sc.residuals, id) {
+            c.direction = d;
+        }
+    }
+
     /// Works out the third-moment part of the residuals of boundary `id` (zero where the
     /// moments are not to be had).
     fn fill_third(
@@ -517,13 +579,16 @@ impl ContactRule {
             let (Some(Some(model)), Some(t), Some(eye)) = (model, third(p.eye, id), cal.get(p.eye))
             else {
                 p.r[2..].fill(0.0);
+                p.third = false;
                 continue;
             };
             let x = regressors(curve, p.s);
             let measured = third_targets(&t, p.area, eye.fx / eye.fy);
             for (j, m) in measured.iter().enumerate() {
+                p.measured[2 + j] = *m;
                 p.r[2 + j] = m - model.expected(2 + j, &x);
             }
+            p.third = true;
         }
     }
 
@@ -850,6 +915,8 @@ mod tests {
                 sign * t.mu12 / s,
                 sign * t.mu03 / s,
             ],
+            measured: [0.0; TARGETS],
+            third: false,
             sigma: [0.01, 1e-4],
         };
         // Image +x is link azimuth 0; flat on -x instead is azimuth pi.

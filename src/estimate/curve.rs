@@ -41,8 +41,8 @@ impl CurveKind {
         }
     }
 
-    /// Number of free coefficients.
-    fn terms(self) -> usize {
+    /// Number of free coefficients per axis.
+    pub fn terms(self) -> usize {
         match self {
             CurveKind::Cantilever { .. } => 2,
             _ => 3,

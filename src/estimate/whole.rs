@@ -172,7 +172,7 @@ fn cap_inputs(
 }
 
 impl WholeLink {
-    /// Trains the ring and cap networks on `ds`: one network of [`HIDDEN`] units each, errors
+    /// Trains the ring and cap networks on `ds`'s frames without contact: one network of [`HIDDEN`] units each, errors
     /// measured on mapped targets (the tip's position and twist differ in units, and every
     /// output must count), at most [`EPOCHS`] epochs (fewer if `params` says so), otherwise
     /// `trainlm`'s rules and `params`' division ratios.
@@ -198,7 +198,10 @@ impl WholeLink {
             let n = mask.count_ones() as usize;
             let mut s = Samples::new(n * RING_PER_EYE + 1, 2);
             let mut c = Samples::new(n * CAP_PER_EYE + CAP_GEOMETRIC, 4);
-            for f in &ds.frames {
+            // Frames with a contact teach nothing of the bend: a dent moves the edges near it
+            // (and hides or shifts others) as no bend does, and fitting those samples costs the
+            // networks accuracy on every frame (see the README's bending table).
+            for f in ds.frames.iter().filter(|f| !f.truth.contact.present) {
                 for (i, d) in f.truth.deflection.iter().enumerate().take(g.rings.len()) {
                     // A one-eye network learns from every ring that eye sees, so that it is
                     // ready when the other eye loses the ring.
@@ -335,8 +338,13 @@ impl WholeLink {
     /// Fits `est`'s curve again without the rings whose stations lie within `half` of `s`,
     /// where a contact is: its dent moves those rings' edges as no bend does (the outlier test
     /// above catches the worst ring, not its neighbours). The tip stays in. `buf` must hold
-    /// the points of the [`WholeLink::estimate`] that made `est`; nothing changes when fewer
-    /// than four points would be left.
+    /// the points of the [`WholeLink::estimate`] that made `est`; nothing changes unless at
+    /// least one point more than the curve family's coefficients would be left.
+    ///
+    /// A deep dent hides every ring past it, so often only three or four rings nearer the base
+    /// are seen, the last of them dented: a curve through three good rings extrapolates to
+    /// the tip far better than one pulled by a dented fourth (measured in the README's
+    /// bending table). Returns whether the curve was fitted again.
     pub fn refit_without(
         &self,
         buf: &mut Scratch,
@@ -344,15 +352,16 @@ impl WholeLink {
         g: &LinkGeometry,
         s: f64,
         half: f64,
-    ) {
+    ) -> bool {
         let dented = |p: &(f64, f64, f64, f64)| p.0 < g.length && (p.0 - s).abs() <= half;
         let removed = buf.pts.iter().filter(|p| dented(p)).count();
-        if removed == 0 || buf.pts.len() - removed < 4 {
-            return;
+        if removed == 0 || buf.pts.len() - removed <= self.curve.terms() {
+            return false;
         }
         buf.pts.retain(|p| !dented(p));
         est.curve = Curve::fit(self.curve, &buf.pts);
         est.rings_used -= removed;
+        true
     }
 }
 
@@ -489,6 +498,35 @@ mod tests {
         // Too few points left: nothing changes.
         let before = est;
         link.refit_without(&mut buf, &mut est, &g, 0.218, 1.0);
+        assert_eq!(est, before);
+
+        // A deep dent at 0.17 m hides the rings past it: three good rings and a dented fourth
+        // are all there is, and the three alone (one more than the family's two coefficients)
+        // carry the curve to the tip.
+        buf.pts.clear();
+        for r in g.rings.iter().take(4) {
+            let (x, y) = truth.at(r.station());
+            let push = if r.index == 4 { 0.001 } else { 0.0 };
+            buf.pts.push((r.station(), x + push, y, 1.0));
+        }
+        let mut est = WholeEstimate {
+            curve: Curve::fit(kind, &buf.pts),
+            tip: None,
+            rings_used: 4,
+        };
+        let tip_off = |c: &Curve| {
+            let (a, b) = (c.at(g.length), truth.at(g.length));
+            (a.0 - b.0).hypot(a.1 - b.1)
+        };
+        assert!(tip_off(&est.curve) > 5e-3, "{}", tip_off(&est.curve));
+        let s4 = g.rings[3].station();
+        link.refit_without(&mut buf, &mut est, &g, s4 + 0.01, 0.024);
+        assert!(tip_off(&est.curve) < 1e-9, "{}", tip_off(&est.curve));
+        assert_eq!(est.rings_used, 3);
+        // Two rings would be left, no more than the coefficients: nothing changes.
+        buf.pts.truncate(3);
+        let before = est;
+        link.refit_without(&mut buf, &mut est, &g, g.rings[2].station(), 0.024);
         assert_eq!(est, before);
     }
 }

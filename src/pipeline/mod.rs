@@ -259,22 +259,13 @@ impl Pipeline {
         self.latency.record(Stage::Bending, t_bend - t_vision);
         let (procs, eye1) = (&self.procs, &self.eye1);
         let third = |e: usize, id: usize| processor(procs, eye1, e)?.edge_third_moments(id);
+        let (cal, markers, sc) = (&self.calibration, &self.markers, &mut self.contact_scratch);
         let contact = self.contact.map(|i| {
-            self.model.contact[i].estimate(
-                &self.calibration.eyes,
-                &self.markers,
-                g,
-                &est.curve,
-                &third,
-                &mut self.contact_scratch,
-            )
+            let rule = &self.model.contact[i];
+            let mut c = rule.estimate(&cal.eyes, markers, g, &est.curve, &third, sc);
+            rule.refine(&self.model.whole, &mut self.whole, &mut est, g, &mut c, sc);
+            c
         });
-        if let (Some(c), Some(i)) = (contact.filter(|c| c.detected), self.contact) {
-            let half = self.model.contact[i].location_halfwidth;
-            self.model
-                .whole
-                .refit_without(&mut self.whole, &mut est, g, c.s, half);
-        }
         let t_contact = Instant::now();
         self.latency.record(Stage::Contact, t_contact - t_bend);
 
