@@ -108,6 +108,52 @@ fn fit_bump(profile: &[(f64, f64, usize, usize)], s_peak: f64, h: f64) -> f64 {
         .unwrap_or(s_peak)
 }
 
+/// Terms of the learned place correction ([`ContactRule::place`]).
+const PLACE_TERMS: usize = 8;
+/// Training contacts the bump puts further off than this are not used to learn the
+/// correction, metres.
+const PLACE_OUTLIER: f64 = 0.04;
+
+/// What says how far the bump's place `s` for `profile` is off, as the correction's terms:
+/// 1; the bump's offset from the peak edge; the log ratio of the strengths of the edges after
+/// and before the peak (a dent hides the edges past it, and the one before responds most);
+/// the gaps to those edges (a long one where edges are not seen); the log of the peak's
+/// strength; how many edges lie from the peak on; and the peak's station. Lengths are in
+/// tenths of a metre so that every term is of order one. `None` for an empty profile.
+///
+/// Why a correction at all: on the training contacts the bump sits a mean 4 mm nearer the
+/// base than the truth, most where the far side of the dent is hidden (README, contact).
+fn place_terms(profile: &[(f64, f64, usize, usize)], s: f64) -> Option<[f64; PLACE_TERMS]> {
+    let &(s_peak, v_peak, ..) = profile.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    // The nearest edges either side of the peak, and how many lie from the peak on.
+    let (mut prev, mut next) = (None::<(f64, f64)>, None::<(f64, f64)>);
+    let mut from_peak = 0;
+    for &(si, vi, ..) in profile {
+        if si < s_peak {
+            if prev.is_none_or(|p| si > p.0) {
+                prev = Some((si, vi));
+            }
+        } else {
+            from_peak += 1;
+            if si > s_peak && next.is_none_or(|n| si < n.0) {
+                next = Some((si, vi));
+            }
+        }
+    }
+    const NONE_GAP: f64 = 0.05;
+    let strength = |e: Option<(f64, f64)>| e.map_or(0.0, |e| e.1);
+    Some([
+        1.0,
+        s - s_peak,
+        ((strength(next) + 1.0) / (strength(prev) + 1.0)).ln(),
+        10.0 * next.map_or(NONE_GAP, |n| n.0 - s_peak),
+        10.0 * prev.map_or(NONE_GAP, |p| s_peak - p.0),
+        v_peak.max(1e-9).ln(),
+        f64::from(from_peak) / 10.0,
+        10.0 * s_peak,
+    ])
+}
+
 /// The bump's shape: `(1 - (d / h)^2)^2` inside `|d| < h`, 0 outside.
 fn bump_kernel(d: f64, h: f64) -> f64 {
     let u = d / h;
@@ -230,6 +276,10 @@ pub struct ContactRule {
     /// rule); also how far from a reported contact rings are left out of the bending curve
     /// ([`crate::estimate::whole::WholeLink::refit_without`]).
     pub location_halfwidth: f64,
+    /// inflink's rule: coefficients of the learned correction of the bump's place, one per
+    /// term of [`place_terms`] (empty: none, as for the paper's rule or too few training
+    /// contacts).
+    pub place: Vec<f64>,
 }
 
 /// Scratch space for one estimate: the strength profile `(s, strength, eye, boundary id)`.
@@ -315,6 +365,7 @@ impl ContactRule {
             threshold: 0.0,
             spread: 1.0,
             location_halfwidth: 0.0,
+            place: Vec::new(),
         };
         // Threshold: the strength that makes the most right decisions on the training frames.
         let mut sc = ContactScratch::default();
@@ -333,8 +384,66 @@ impl ContactRule {
         (out.threshold, out.spread) = (threshold.unwrap_or(f64::MAX), spread);
         if rule == Rule::Inflink {
             out.location_halfwidth = out.best_halfwidth(ds, whole);
+            out.place = out.place_correction(ds, whole);
         }
         out
+    }
+
+    /// The correction of the bump's place, by least squares over the training contacts the
+    /// rule reports (with the learned half-width and no correction): the true place minus
+    /// the bump's, as a linear function of [`place_terms`]. A contact the bump puts more
+    /// than [`PLACE_OUTLIER`] off is left out: that is a wrong peak, not a place to correct.
+    fn place_correction(&self, ds: &Dataset, whole: &WholeLink) -> Vec<f64> {
+        let g = &ds.geometry;
+        let (mut sc, mut buf) = (ContactScratch::default(), Scratch::default());
+        let mut ata = nalgebra::SMatrix::<f64, PLACE_TERMS, PLACE_TERMS>::zeros();
+        let mut atb = nalgebra::SVector::<f64, PLACE_TERMS>::zeros();
+        let mut n = 0;
+        for f in ds.frames.iter().filter(|f| f.truth.contact.present) {
+            let Some(true_s) = f.truth.contact.s else {
+                continue;
+            };
+            let curve = whole.estimate(&ds.calibration, &f.eyes, g, &mut buf).curve;
+            let e = self.estimate_observed(&ds.calibration.eyes, f, g, &curve, &mut sc);
+            let y = true_s - e.s;
+            if !e.detected || y.abs() > PLACE_OUTLIER {
+                continue;
+            }
+            let Some(x) = place_terms(&sc.profile, e.s) else {
+                continue;
+            };
+            let x = nalgebra::SVector::<f64, PLACE_TERMS>::from(x);
+            ata += x * x.transpose();
+            atb += x * y;
+            n += 1;
+        }
+        if n < 4 * PLACE_TERMS {
+            return Vec::new();
+        }
+        // A touch of ridge keeps the solve well posed where a term hardly varies.
+        let ridge = 1e-9 * ata.trace() / PLACE_TERMS as f64;
+        for i in 0..PLACE_TERMS {
+            ata[(i, i)] += ridge;
+        }
+        ata.cholesky()
+            .map(|c| c.solve(&atb).iter().copied().collect())
+            .unwrap_or_default()
+    }
+
+    /// `s`, the bump's place for `profile`, moved by the learned correction (at most the
+    /// half-width either way, and kept on the link).
+    fn corrected_place(
+        &self,
+        profile: &[(f64, f64, usize, usize)],
+        s: f64,
+        g: &LinkGeometry,
+    ) -> f64 {
+        let (Some(x), PLACE_TERMS) = (place_terms(profile, s), self.place.len()) else {
+            return s;
+        };
+        let h = self.location_halfwidth;
+        let d: f64 = x.iter().zip(&self.place).map(|(a, b)| a * b).sum();
+        (s + d.clamp(-h, h)).clamp(0.0, g.length)
     }
 
     /// The bump half-width (10 to 40 mm, in 2 mm steps) that places the training contacts the
@@ -455,7 +564,10 @@ impl ContactRule {
         let s = match self.rule {
             Rule::Paper => s_peak,
             // Where the contact sits matters only for one that is reported.
-            Rule::Inflink if detected => fit_bump(&sc.profile, s_peak, self.location_halfwidth),
+            Rule::Inflink if detected => {
+                let s = fit_bump(&sc.profile, s_peak, self.location_halfwidth);
+                self.corrected_place(&sc.profile, s, g)
+            }
             Rule::Inflink => s_peak,
         };
         let direction = match self.rule {
@@ -935,6 +1047,52 @@ mod tests {
     }
 
     #[test]
+    fn the_place_correction_reads_the_profile_around_the_peak_and_moves_at_most_a_half_width() {
+        // Edges at 0.10, 0.12 and 0.15 m (strengths 3, 9, 1), the bump at 0.118 m.
+        let profile = [(0.10, 3.0, 0, 0), (0.12, 9.0, 0, 1), (0.15, 1.0, 0, 2)];
+        let x = place_terms(&profile, 0.118).unwrap();
+        let want = [
+            1.0,
+            -0.002,
+            (2.0f64 / 4.0).ln(),
+            0.3,
+            0.2,
+            9.0f64.ln(),
+            0.2,
+            1.2,
+        ];
+        for (a, b) in x.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{x:?}");
+        }
+        // Nothing past the peak: the gap after it is the stand-in, the strength after it 0.
+        let x = place_terms(&profile[..2], 0.12).unwrap();
+        assert!((x[2] - (1.0f64 / 4.0).ln()).abs() < 1e-12 && (x[3] - 0.5).abs() < 1e-12);
+        assert_eq!(place_terms(&[], 0.1), None);
+
+        let g = LinkGeometry::default();
+        let mut rule = ContactRule {
+            rule: Rule::Inflink,
+            shapes: Vec::new(),
+            rest_centroid: Vec::new(),
+            threshold: 0.0,
+            spread: 1.0,
+            location_halfwidth: 0.02,
+            place: Vec::new(),
+        };
+        // No correction learned: the bump's place stands.
+        assert_eq!(rule.corrected_place(&profile, 0.118, &g), 0.118);
+        // A constant 3 mm towards the tip, then one that would move 50 mm: held to 20.
+        rule.place = vec![0.0; PLACE_TERMS];
+        rule.place[0] = 0.003;
+        assert!((rule.corrected_place(&profile, 0.118, &g) - 0.121).abs() < 1e-12);
+        rule.place[0] = 0.05;
+        assert!((rule.corrected_place(&profile, 0.118, &g) - 0.138).abs() < 1e-12);
+        // And kept on the link.
+        rule.place[0] = -0.05;
+        assert_eq!(rule.corrected_place(&profile, 0.01, &g), 0.0);
+    }
+
+    #[test]
     fn the_bump_fit_places_a_contact_between_the_edges_it_dents() {
         // The edges of the default link's rings, a noise floor of 2 and a bump of height 5;
         // contacts on an edge, between a ring's two edges and in the gap between two rings.
@@ -973,6 +1131,7 @@ mod tests {
             threshold: 0.0,
             spread: 1.0,
             location_halfwidth: h,
+            place: Vec::new(),
         };
         let truth = 0.5 * (g.rings[4].end + g.rings[5].start);
         let mut sc = ContactScratch::default();

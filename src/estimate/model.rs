@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 /// The `format` field of every model file.
 pub const MODEL_FORMAT: &str = "inflink.model";
 /// The model file version this build reads and writes.
-pub const MODEL_VERSION: u32 = 4;
+pub const MODEL_VERSION: u32 = 5;
 
 /// What a model was trained for; a model is only used on frames of the same.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
