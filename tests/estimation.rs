@@ -241,6 +241,42 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
 }
 
 #[test]
+fn the_learned_place_correction_places_unseen_contacts_nearer_the_truth() {
+    use inflink::estimate::contact::ContactScratch;
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join("stereo.json");
+    let m = Model::load(&path).unwrap();
+    let with = m.contact[1].clone();
+    assert_eq!(with.place.len(), 8, "the default model learned a correction");
+    let without = inflink::estimate::contact::ContactRule {
+        place: Vec::new(),
+        ..with.clone()
+    };
+    // The bundled contact recording was never trained on.
+    let ds = Dataset::load(&[rec("stereo-contact.mcap")], None, &mut || {}).unwrap();
+    let (g, cal) = (&ds.geometry, &ds.calibration);
+    let (mut buf, mut sc) = (Scratch::default(), ContactScratch::default());
+    let mut err = |rule: &inflink::estimate::contact::ContactRule| {
+        let (mut sum, mut n) = (0.0, 0);
+        for f in ds.frames.iter().filter(|f| f.truth.contact.present) {
+            let w = m.whole.estimate(cal, &f.eyes, g, &mut buf);
+            let c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+            if c.detected {
+                sum += (c.s - f.truth.contact.s.unwrap()).abs();
+                n += 1;
+            }
+        }
+        (sum / n as f64, n)
+    };
+    let ((a, na), (b, nb)) = (err(&with), err(&without));
+    // The correction moves only the place: the same contacts are found.
+    assert_eq!(na, nb);
+    assert!(na >= 10, "{na}");
+    assert!(a < 0.8 * b, "with the correction {a} m, without {b} m");
+}
+
+#[test]
 fn a_contacts_direction_read_again_holds_under_the_same_bend_and_follows_a_better_one() {
     use inflink::estimate::contact::{ContactScratch, angle_between};
     use inflink::estimate::curve::{Curve, CurveKind};

@@ -21,7 +21,9 @@
 //! The strength of a boundary is its eccentricity residual in units of that boundary's
 //! training scatter; the contact sits where a bump, `(1 - (d / h)^2)^2` within a half-width `h`
 //! learned on the training contacts, fits the strength profile best (a contact between two
-//! rings dents the edges on both sides, and only a fit to all of them places it between); its
+//! rings dents the edges on both sides, and only a fit to all of them places it between),
+//! moved by a correction learned on the training contacts from the profile around the peak
+//! (a dent hides the edges past it and pulls the bump towards the base); its
 //! direction is the residual's flattening axis, on the side where the residual third moment
 //! says the edge is flat; a contact is reported when the peak passes a threshold learned from
 //! the training data, with a confidence growing with the margin.
@@ -238,8 +240,7 @@ struct Residual {
     /// for the peak boundary only.
     r: [f64; TARGETS],
     /// The measured targets, kept so that the residual can be worked out again under another
-    /// bend ([`ContactRule::redirect`]); the third-moment part is filled with `r`'s, and
-    /// `None` where the moments were not to be had.
+    /// bend ([`ContactRule::redirect`]); the third-moment part is filled with `r`'s.
     measured: [f64; TARGETS],
     /// Whether the third-moment part of `measured` is there.
     third: bool,
