@@ -8,12 +8,20 @@ use inflink::estimate::model::{CameraKey, Model, ModelError, TrainOptions};
 use inflink::estimate::paper::PaperNet;
 use inflink::estimate::whole::Scratch;
 use inflink::recording::{Item, RecordingReader, RecordingWriter, WriterOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn rec(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("recordings")
         .join(name)
+}
+
+/// A default model of `models/`.
+fn default_model(name: &str) -> Model {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(name);
+    Model::load(&path).unwrap()
 }
 
 fn quick() -> TrainOptions {
@@ -167,12 +175,10 @@ fn the_default_models_load_fit_the_bundled_cameras_and_score_on_them() {
         ("mono.json", "mono-bend.mcap", 5e-4),
         ("stereo-led.json", "stereo-led.mcap", 1e-3),
     ] {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join(model);
-        let m = Model::load(&path).unwrap();
+        let m = default_model(model);
         let ds = Dataset::load(&[rec(recording)], None, &mut || {}).unwrap();
-        m.check_camera(&CameraKey::of(&ds), &path).unwrap();
+        m.check_camera(&CameraKey::of(&ds), Path::new(model))
+            .unwrap();
         let mut buf = Scratch::default();
         let rmse = ds
             .frames
@@ -193,10 +199,7 @@ fn the_default_models_load_fit_the_bundled_cameras_and_score_on_them() {
 #[test]
 fn the_default_model_finds_near_contacts_and_none_at_rest() {
     use inflink::estimate::contact::{ContactScratch, angle_between};
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join("stereo.json");
-    let m = Model::load(&path).unwrap();
+    let m = default_model("stereo.json");
     let rule = &m.contact[1];
     let (mut buf, mut sc) = (Scratch::default(), ContactScratch::default());
     let mut run = |name: &str| {
@@ -243,12 +246,13 @@ fn the_default_model_finds_near_contacts_and_none_at_rest() {
 #[test]
 fn the_learned_place_correction_places_unseen_contacts_nearer_the_truth() {
     use inflink::estimate::contact::ContactScratch;
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join("stereo.json");
-    let m = Model::load(&path).unwrap();
+    let m = default_model("stereo.json");
     let with = m.contact[1].clone();
-    assert_eq!(with.place.len(), 8, "the default model learned a correction");
+    assert_eq!(
+        with.place.len(),
+        8,
+        "the default model learned a correction"
+    );
     let without = inflink::estimate::contact::ContactRule {
         place: Vec::new(),
         ..with.clone()
@@ -280,10 +284,7 @@ fn the_learned_place_correction_places_unseen_contacts_nearer_the_truth() {
 fn a_contacts_direction_read_again_holds_under_the_same_bend_and_follows_a_better_one() {
     use inflink::estimate::contact::{ContactScratch, angle_between};
     use inflink::estimate::curve::{Curve, CurveKind};
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join("stereo.json");
-    let m = Model::load(&path).unwrap();
+    let m = default_model("stereo.json");
     let (rule, paper) = (&m.contact[1], &m.contact[0]);
     let ds = Dataset::load(&[rec("stereo-contact.mcap")], None, &mut || {}).unwrap();
     let (g, cal) = (&ds.geometry, &ds.calibration);
