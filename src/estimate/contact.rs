@@ -248,6 +248,22 @@ struct Residual {
     sigma: [f64; 2],
 }
 
+impl Residual {
+    /// Works out `r` from `measured` under `curve`: the eccentricity part always, the
+    /// third-moment part when it was measured (zero otherwise).
+    fn update(&mut self, model: &ShapeModel, curve: &Curve) {
+        let x = regressors(curve, self.s);
+        let parts = if self.third { TARGETS } else { 2 };
+        for k in 0..TARGETS {
+            self.r[k] = if k < parts {
+                self.measured[k] - model.expected(k, &x)
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
 /// Which rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Rule {
@@ -291,8 +307,6 @@ pub struct ContactScratch {
     /// inflink's rule: each boundary's residual, every eye's, kept for the direction of the
     /// peak.
     residuals: Vec<Residual>,
-    /// The boundary id of the last reported contact's peak (inflink's rule).
-    peak: Option<usize>,
 }
 
 impl ContactScratch {
@@ -305,7 +319,6 @@ impl ContactScratch {
             profile: Vec::with_capacity(n),
             combined: Vec::with_capacity(n),
             residuals: Vec::with_capacity(n),
-            peak: None,
         }
     }
 
@@ -497,7 +510,6 @@ impl ContactRule {
     ) -> ContactEstimate {
         sc.profile.clear();
         sc.residuals.clear();
-        sc.peak = None;
         for (e, m) in eyes.iter().enumerate() {
             let Some(eye) = cal.get(e) else { continue };
             for (id, s, f) in boundaries(m, g) {
@@ -510,24 +522,21 @@ impl ContactRule {
                             continue;
                         };
                         // The eccentricity part only: the third moments wait for the peak.
-                        let x = regressors(curve, s);
-                        let e2 = eccentricity(f, eye);
-                        let mut r = [0.0; TARGETS];
                         let mut measured = [0.0; TARGETS];
-                        measured[..2].copy_from_slice(&e2);
-                        r[0] = e2[0] - model.expected(0, &x);
-                        r[1] = e2[1] - model.expected(1, &x);
-                        sc.residuals.push(Residual {
+                        measured[..2].copy_from_slice(&eccentricity(f, eye));
+                        let mut p = Residual {
                             id,
                             eye: e,
                             s,
                             area: f.area * eye.fx / eye.fy,
-                            r,
+                            r: [0.0; TARGETS],
                             measured,
                             third: false,
                             sigma: model.sigma,
-                        });
-                        model.strength(&r)
+                        };
+                        p.update(model, curve);
+                        sc.residuals.push(p);
+                        model.strength(&p.r)
                     }
                 };
                 sc.profile.push((s, strength, e, id));
@@ -576,7 +585,6 @@ impl ContactRule {
             // The third moments come from the edge's points: only worked out for a contact
             // that is reported.
             Rule::Inflink if detected => {
-                sc.peak = Some(id);
                 self.fill_third(cal, curve, third, &mut sc.residuals, id);
                 Self::residual_direction(&sc.residuals, id)
             }
@@ -659,17 +667,14 @@ impl ContactRule {
     /// `sc` (nothing is measured again). Nothing changes for the paper's rule, whose direction
     /// does not depend on the bend, or when no contact was reported.
     pub fn redirect(&self, curve: &Curve, sc: &mut ContactScratch, c: &mut ContactEstimate) {
-        let (Rule::Inflink, true, Some(id)) = (self.rule, c.detected, sc.peak) else {
+        // The peak, as the estimate found it in the profile.
+        let peak = sc.profile.iter().max_by(|a, b| a.1.total_cmp(&b.1));
+        let (Rule::Inflink, true, Some(&(.., id))) = (self.rule, c.detected, peak) else {
             return;
         };
         for p in sc.residuals.iter_mut().filter(|p| p.id == id) {
-            let Some(Some(model)) = self.shapes.get(p.eye).and_then(|v| v.get(id)) else {
-                continue;
-            };
-            let x = regressors(curve, p.s);
-            let parts = if p.third { TARGETS } else { 2 };
-            for k in 0..parts {
-                p.r[k] = p.measured[k] - model.expected(k, &x);
+            if let Some(Some(model)) = self.shapes.get(p.eye).and_then(|v| v.get(id)) {
+                p.update(model, curve);
             }
         }
         if let Some(d) = Self::residual_direction(&sc.residuals, id) {
@@ -695,13 +700,9 @@ impl ContactRule {
                 p.third = false;
                 continue;
             };
-            let x = regressors(curve, p.s);
-            let measured = third_targets(&t, p.area, eye.fx / eye.fy);
-            for (j, m) in measured.iter().enumerate() {
-                p.measured[2 + j] = *m;
-                p.r[2 + j] = m - model.expected(2 + j, &x);
-            }
+            p.measured[2..].copy_from_slice(&third_targets(&t, p.area, eye.fx / eye.fy));
             p.third = true;
+            p.update(model, curve);
         }
     }
 
