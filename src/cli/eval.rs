@@ -119,17 +119,19 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     // is reported, the bend fitted again without the dented rings and (inflink's rule) the
     // direction read again under it.
     let cal = &ds.calibration;
-    let mut estimate = |rule: &ContactRule, f: &Observed| {
+    let mut estimate = |rule: Option<&ContactRule>, f: &Observed| {
         let mut w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-        let mut c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
-        rule.refine(&model.whole, &mut buf, &mut w, g, &mut c, &mut sc);
+        let c = rule.map(|rule| {
+            let mut c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
+            rule.refine(&model.whole, &mut buf, &mut w, g, &mut c, &mut sc);
+            c
+        });
         (w, c)
     };
-    if let Some(rule) = model.contact.get(1) {
-        rows.push(score(&ds, "inflink", |i| {
-            estimate(rule, &ds.frames[i]).0.curve
-        }));
-    }
+    let inflink_rule = model.contact.get(1);
+    rows.push(score(&ds, "inflink", |i| {
+        estimate(inflink_rule, &ds.frames[i]).0.curve
+    }));
     let mut contact_rows = Vec::new();
     // Which frames the last (inflink's) rule reports a contact in, for the profile figure.
     let mut detected = vec![false; ds.frames.len()];
@@ -138,7 +140,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let mut times = Vec::with_capacity(ds.frames.len());
         for f in &ds.frames {
             let t0 = Instant::now();
-            let (_, e) = estimate(rule, f);
+            let (_, Some(e)) = estimate(Some(rule), f) else {
+                continue;
+            };
             times.push(t0.elapsed().as_secs_f64());
             pairs.push((e, f.truth.contact));
         }
