@@ -74,7 +74,9 @@ fn stages(c: &mut Criterion) {
     let (frames, _) = frames("stereo-led.mcap", 1, None);
     let eye = &frames[0].0;
     let mut clahe = Clahe::new(40.0, 8, 8);
+    // Each row's input is made before the rows run (a filter may run any row alone).
     let mut out = Vec::new();
+    clahe.apply(eye, 640, 240, &mut out);
     c.bench_function("stage: CLAHE, one eye", |b| {
         b.iter(|| clahe.apply(black_box(eye), 640, 240, &mut out))
     });
@@ -84,6 +86,7 @@ fn stages(c: &mut Criterion) {
         b.iter(|| histogram(black_box(&out)))
     });
     let mut bin = BinaryImage::new();
+    bin.threshold(&out, 640, 240, otsu_threshold(&histogram(&out)));
     c.bench_function("stage: Otsu + binarise, one eye", |b| {
         b.iter(|| {
             let t = otsu_threshold(&histogram(black_box(&out)));
@@ -107,8 +110,11 @@ fn uniform_stages(c: &mut Criterion) {
     c.bench_function("uniform stage: Otsu histogram, one eye", |b| {
         b.iter(|| histogram(black_box(eye)))
     });
+    // The label and trace rows read this image; it is made here, not only inside the binarise
+    // row, so that they measure the real image when a filter runs them alone.
     let t = otsu_threshold(&histogram(eye));
     let mut bin = BinaryImage::new();
+    bin.threshold(eye, 640, 240, t);
     c.bench_function("uniform stage: binarise, one eye", |b| {
         b.iter(|| bin.threshold(black_box(eye), 640, 240, t))
     });
