@@ -4,7 +4,7 @@
 //! never silently ignored), and every value is checked at start; an error names the key, the
 //! value and what is allowed.
 
-use crate::daemon::ServerOptions;
+use crate::daemon::{FrameWait, ServerOptions};
 use crate::estimate::dataset::ClaheChoice;
 use crate::source::SourceSpec;
 use crate::source::spec::LiveOptions;
@@ -101,6 +101,7 @@ struct RawPipeline {
     clahe: toml::Value,
     frame_slots: u64,
     parallel_eyes: bool,
+    wait: String,
 }
 
 impl Default for RawPipeline {
@@ -110,6 +111,7 @@ impl Default for RawPipeline {
             clahe: toml::Value::String("auto".into()),
             frame_slots: 8,
             parallel_eyes: false,
+            wait: "park".into(),
         }
     }
 }
@@ -167,6 +169,8 @@ pub struct Config {
     pub frame_slots: usize,
     /// Process a stereo frame's eyes on two threads at once.
     pub parallel_eyes: bool,
+    /// How the pipeline thread waits for the next frame.
+    pub wait: FrameWait,
     /// Log filter (`error`, `warn`, `info`, `debug`, `trace`).
     pub log_level: String,
 }
@@ -323,6 +327,17 @@ impl Config {
         }
         .map_err(|allowed| bad("pipeline.clahe", value_text(&raw.pipeline.clahe), allowed))?;
         let frame_slots = range("pipeline.frame_slots", raw.pipeline.frame_slots, 2, 256, "")?;
+        let wait = match raw.pipeline.wait.as_str() {
+            "park" => FrameWait::Park,
+            "spin" => FrameWait::Spin,
+            other => {
+                return Err(bad(
+                    "pipeline.wait",
+                    format!("\"{other}\""),
+                    "\"park\" (sleep between frames) or \"spin\" (poll, holding a core)".into(),
+                ));
+            }
+        };
         let level = raw.log.level.to_lowercase();
         if !["error", "warn", "info", "debug", "trace"].contains(&level.as_str()) {
             return Err(bad(
@@ -349,6 +364,7 @@ impl Config {
             clahe,
             frame_slots: frame_slots as usize,
             parallel_eyes: raw.pipeline.parallel_eyes,
+            wait,
             log_level: level,
         })
     }
@@ -413,6 +429,7 @@ mod tests {
         assert_eq!(shipped.clahe, builtin.clahe);
         assert_eq!(shipped.frame_slots, builtin.frame_slots);
         assert_eq!(shipped.parallel_eyes, builtin.parallel_eyes);
+        assert_eq!(shipped.wait, builtin.wait);
         assert_eq!(shipped.log_level, builtin.log_level);
         assert_eq!(shipped.live.frame_timeout, builtin.live.frame_timeout);
     }
@@ -446,6 +463,11 @@ mod tests {
         );
         let e = err(&format!("[socket]\npath = \"/{}\"\n", "x".repeat(100)));
         assert!(e.contains("socket.path") && e.contains("90 bytes"), "{e}");
+        let e = err("[pipeline]\nwait = \"poll\"\n");
+        assert!(
+            e.contains("pipeline.wait = \"poll\"") && e.contains("\"park\" (sleep"),
+            "{e}"
+        );
         let e = err("[log]\nlevel = \"loud\"\n");
         assert!(e.contains("log.level") && e.contains("\"debug\""), "{e}");
         let e = err("[socket]\nmax_clients = \"many\"\n");
@@ -457,7 +479,7 @@ mod tests {
     #[test]
     fn values_are_carried_through() {
         let c = Config::parse(
-            "[source]\nspec = \"replay:x.mcap\"\nrealtime = false\nloop = true\n[socket]\npath = \"/tmp/x.sock\"\nmode = \"0600\"\n[pipeline]\nclahe = 40\n",
+            "[source]\nspec = \"replay:x.mcap\"\nrealtime = false\nloop = true\n[socket]\npath = \"/tmp/x.sock\"\nmode = \"0600\"\n[pipeline]\nclahe = 40\nwait = \"spin\"\n",
             Path::new("t.toml"),
         )
         .unwrap();
@@ -470,5 +492,7 @@ mod tests {
         }
         assert_eq!(c.socket.mode, 0o600);
         assert_eq!(c.clahe, Some(Some(40.0)));
+        assert_eq!(c.wait, FrameWait::Spin);
+        assert_eq!(Config::default().wait, FrameWait::Park);
     }
 }

@@ -3,12 +3,12 @@
 //! silently, and streaming resumes after a disconnect without a restart.
 
 use inflink::daemon::ring::{PARK, Parker};
-use inflink::daemon::{Engine, EngineOptions, SourceState};
+use inflink::daemon::{Engine, EngineOptions, FrameWait, SourceState};
 use inflink::estimate::model::{Model, default_model_path};
 use inflink::pipeline::{Pipeline, Settings};
 use inflink::source::{FaultPlan, FaultySource, ReplayOptions, ReplaySource, Source};
-use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 fn recording(name: &str) -> std::path::PathBuf {
@@ -30,6 +30,34 @@ fn pipeline(source: &dyn Source) -> Pipeline {
     .unwrap()
 }
 
+/// Held while an engine starts, so that a test can tell its pipeline thread from the others
+/// by the threads that appeared meanwhile.
+static STARTING: Mutex<()> = Mutex::new(());
+
+/// Starts an engine on `source` with the wake-up going to the calling thread.
+fn start(source: Box<dyn Source>, lossless: bool, wait: FrameWait) -> Engine {
+    let _starting = STARTING.lock().unwrap_or_else(|e| e.into_inner());
+    start_locked(source, lossless, wait)
+}
+
+/// [`start`], for a caller that holds [`STARTING`].
+fn start_locked(source: Box<dyn Source>, lossless: bool, wait: FrameWait) -> Engine {
+    let p = pipeline(&*source);
+    let parker = Parker::default();
+    parker.register();
+    Engine::start(
+        source,
+        p,
+        EngineOptions {
+            frame_slots: 4,
+            state_slots: 4,
+            lossless,
+            wait,
+            wake: Arc::new(parker),
+        },
+    )
+}
+
 /// Runs `source` through the engine until `states` states arrive; returns them (seq) and
 /// every status event.
 fn run(
@@ -37,19 +65,7 @@ fn run(
     states: usize,
     lossless: bool,
 ) -> (Vec<u64>, Vec<(SourceState, String)>, Engine) {
-    let p = pipeline(&*source);
-    let parker = Parker::default();
-    parker.register();
-    let mut engine = Engine::start(
-        source,
-        p,
-        EngineOptions {
-            frame_slots: 4,
-            state_slots: 4,
-            lossless,
-            wake: Arc::new(parker),
-        },
-    );
+    let mut engine = start(source, lossless, FrameWait::Park);
     let (mut seqs, mut events) = (Vec::new(), Vec::new());
     let deadline = Instant::now() + Duration::from_secs(60);
     while seqs.len() < states && Instant::now() < deadline && !engine.finished() {
@@ -254,5 +270,131 @@ fn a_looping_replay_keeps_sequence_numbers_times_and_truth_increasing_and_matche
             assert!(slot.host_ns > ns, "frame {i}: time keeps increasing");
         }
         last = Some((slot.seq, slot.host_ns));
+    }
+}
+
+/// The threads of this process named `name` (as the kernel keeps it: 15 bytes at most).
+fn threads_named(name: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for t in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() == &name[..name.len().min(15)] {
+            out.push(t.file_name().to_string_lossy().into_owned());
+        }
+    }
+    out
+}
+
+/// CPU time a thread of this process has used so far, in clock ticks (user + system).
+fn cpu_ticks(tid: &str) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/self/task/{tid}/stat")).unwrap();
+    // The fields after the parenthesised name, which may hold spaces: state is field 3, utime
+    // and stime fields 14 and 15.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap()
+}
+
+/// A paced replay that stalls for good after `frames` frames: every call then waits 10 ms and
+/// reports no frame, as a live camera that stopped sending does.
+struct StallsAfter {
+    inner: ReplaySource,
+    info: inflink::source::SourceInfo,
+    frames: u64,
+}
+
+impl Source for StallsAfter {
+    fn info(&self) -> &inflink::source::SourceInfo {
+        &self.info
+    }
+    fn next_frame(
+        &mut self,
+        slot: &mut inflink::source::FrameSlot,
+    ) -> Result<inflink::source::Next, inflink::source::SourceError> {
+        if self.frames == 0 {
+            std::thread::sleep(Duration::from_millis(10));
+            return Ok(inflink::source::Next::Timeout);
+        }
+        self.frames -= 1;
+        self.inner.next_frame(slot)
+    }
+}
+
+/// Frames streamed before the stall.
+const STREAMED: u64 = 100;
+
+/// The pipeline thread's CPU ticks after a real-time stream of 100 frames (about 0.9 s), and
+/// after a further 0.5 s of stall, waiting for frames the given way.
+fn pipeline_cpu(wait: FrameWait) -> (u64, u64) {
+    let inner = ReplaySource::open(
+        &recording("stereo-multi.mcap"),
+        ReplayOptions {
+            realtime: true,
+            looping: true,
+        },
+    )
+    .unwrap();
+    let info = inner.info().clone();
+    let source = StallsAfter {
+        inner,
+        info,
+        frames: STREAMED,
+    };
+    // Other tests' engines may be running: this one's pipeline thread is the one that appears
+    // while it starts and takes its name (engines start one at a time).
+    let (mut engine, tid) = {
+        let _starting = STARTING.lock().unwrap_or_else(|e| e.into_inner());
+        let before = threads_named("inflink-pipeline");
+        let engine = start_locked(Box::new(source), false, wait);
+        let mut mine = Vec::new();
+        let named_by = Instant::now() + Duration::from_secs(5);
+        while mine.is_empty() && Instant::now() < named_by {
+            std::thread::sleep(Duration::from_millis(1));
+            mine = threads_named("inflink-pipeline")
+                .into_iter()
+                .filter(|t| !before.contains(t))
+                .collect();
+        }
+        assert_eq!(mine.len(), 1, "one new pipeline thread: {mine:?}");
+        (engine, mine.remove(0))
+    };
+    let tid = &tid;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut states = 0u64;
+    while states < STREAMED && Instant::now() < deadline {
+        while let Some(m) = engine.states.receive() {
+            states += 1;
+            engine.states.give_back(m);
+        }
+        std::thread::park_timeout(PARK);
+    }
+    assert_eq!(states, STREAMED, "every frame of the stream became a state");
+    let streaming = cpu_ticks(tid);
+    // The stall: the capture thread reports it within a call, then the pipeline waits on.
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(engine.shared.counters.state(), SourceState::Stalled);
+    let stalled = cpu_ticks(tid) - streaming;
+    engine.shared.stop();
+    (streaming, stalled)
+}
+
+#[test]
+fn a_spinning_pipeline_holds_its_core_while_frames_stream_and_sleeps_when_they_stop() {
+    let (park_stream, park_stall) = pipeline_cpu(FrameWait::Park);
+    let (spin_stream, spin_stall) = pipeline_cpu(FrameWait::Spin);
+    // Parked, the thread works about a tenth of each 8.7 ms frame period; spinning, it polls
+    // through the rest. Clock ticks are 10 ms: about 90 for the stream's 0.9 s of one core.
+    // Loose bounds: another test may hold a core meanwhile, and a debug build's pipeline
+    // works about a fifth of each period.
+    assert!(
+        2 * spin_stream >= 3 * park_stream && spin_stream >= park_stream + 20,
+        "spinning used {spin_stream} ticks streaming, parking {park_stream}"
+    );
+    // When no frame comes, neither way burns the core.
+    for (what, ticks) in [("parked", park_stall), ("spinning", spin_stall)] {
+        assert!(
+            ticks <= 5,
+            "{what}: {ticks} ticks in half a second of stall"
+        );
     }
 }

@@ -52,6 +52,11 @@ pub struct BenchArgs {
     /// first (lower median latency; see the README's Performance section for the tail).
     #[arg(long)]
     parallel_eyes: bool,
+    /// Poll for frames instead of sleeping between them: holds one core busy, for lower
+    /// latency in real time (config `pipeline.wait = "spin"`; see the README's Performance
+    /// section).
+    #[arg(long)]
+    spin: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -175,6 +180,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             },
             state_slots: 16,
             lossless: !a.realtime,
+            wait: super::run::frame_wait(a.spin),
             wake: server.waker(),
         },
     );

@@ -63,6 +63,11 @@ pub struct ReplayArgs {
     /// first (lower median latency; see the README's Performance section for the tail).
     #[arg(long)]
     parallel_eyes: bool,
+    /// Poll for frames instead of sleeping between them: holds one core busy, for lower
+    /// latency in real time (config `pipeline.wait = "spin"`; see the README's Performance
+    /// section).
+    #[arg(long)]
+    spin: bool,
     /// Print only the summary, not the states.
     #[arg(long, short)]
     quiet: bool,
@@ -101,6 +106,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         frame_slots: slots,
         state_slots: 16,
         lossless: !a.realtime,
+        wait: super::run::frame_wait(a.spin),
         wake,
     };
     let started = Instant::now();

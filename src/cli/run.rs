@@ -2,6 +2,7 @@
 //! the summary of a run.
 
 use anyhow::Context;
+use inflink::daemon::FrameWait;
 use inflink::estimate::dataset::ClaheChoice;
 use inflink::estimate::model::{Model, default_model_path};
 use inflink::pipeline::{Latency, LatencyReport, Pipeline, Settings, score::ScoreReport};
@@ -21,6 +22,15 @@ pub fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
         signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
     }
     Ok(stop)
+}
+
+/// The pipeline thread's way of waiting for frames, from a `--spin` flag.
+pub fn frame_wait(spin: bool) -> FrameWait {
+    if spin {
+        FrameWait::Spin
+    } else {
+        FrameWait::Park
+    }
 }
 
 /// Builds the pipeline for `source`: the given model, or the default one for its camera.

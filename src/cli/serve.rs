@@ -99,6 +99,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
             frame_slots: config.frame_slots,
             state_slots: 16,
             lossless,
+            wait: config.wait,
             wake: server.waker(),
         },
     );

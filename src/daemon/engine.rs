@@ -174,6 +174,20 @@ pub struct StateMsg {
     pub arrived: Instant,
 }
 
+/// How the pipeline thread waits for the next frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum FrameWait {
+    /// Sleeps until the capture thread wakes it: no CPU between frames.
+    #[default]
+    Park,
+    /// Polls while frames are streaming, holding one core busy, and sleeps as [`FrameWait::Park`]
+    /// does when they are not (starting, stalled, disconnected). A core that idled between
+    /// frames is slow to start on the next: on the 2-core reference machine, vision took 0.72
+    /// to 0.86 ms of a real-time frame when parked and 0.42 to 0.43 ms when spinning, as in a
+    /// lossless replay (see the README's Performance section).
+    Spin,
+}
+
 /// Engine settings.
 #[derive(Clone)]
 pub struct EngineOptions {
@@ -183,6 +197,8 @@ pub struct EngineOptions {
     pub state_slots: usize,
     /// Wait instead of dropping (lossless replay).
     pub lossless: bool,
+    /// How the pipeline thread waits for frames.
+    pub wait: FrameWait,
     /// Poked when states or status events are ready.
     pub wake: Arc<dyn Wake>,
 }
@@ -217,9 +233,11 @@ impl Engine {
             std::thread::Builder::new()
                 .name("inflink-pipeline".into())
                 .spawn(move || {
-                    work(
-                        pipeline, frames_c, states_p, &shared, &tx, &*wake, o.lossless,
-                    )
+                    let waits = Waits {
+                        lossless: o.lossless,
+                        frame: o.wait,
+                    };
+                    work(pipeline, frames_c, states_p, &shared, &tx, &*wake, waits)
                 })
                 .expect("spawning the pipeline thread")
         };
@@ -523,6 +541,15 @@ fn capture(
     }
 }
 
+/// When and how the pipeline thread waits.
+#[derive(Clone, Copy)]
+struct Waits {
+    /// For a free state buffer rather than dropping the state.
+    lossless: bool,
+    /// For the next frame.
+    frame: FrameWait,
+}
+
 fn work(
     mut pipeline: Pipeline,
     mut frames: PoolConsumer<FrameSlot>,
@@ -530,8 +557,9 @@ fn work(
     shared: &Shared,
     tx: &Sender<StatusEvent>,
     wake: &dyn Wake,
-    lossless: bool,
+    waits: Waits,
 ) -> Pipeline {
+    let lossless = waits.lossless;
     frames.me.register();
     states.me.register();
     let c = &shared.counters;
@@ -550,7 +578,14 @@ fn work(
                     break;
                 }
             }
-            std::thread::park_timeout(PARK);
+            // Spinning looks again at once, without the `pause` of `std::hint::spin_loop`: in
+            // a virtual machine a tight loop of those trips the hypervisor's pause-loop exiting,
+            // which takes the core away just as parking does (measured: vision p50 0.66 to
+            // 0.71 ms with the hint, 0.42 to 0.43 ms without, 0.72 to 0.86 ms parked).
+            let spin = waits.frame == FrameWait::Spin && c.state() == SourceState::Streaming;
+            if !spin {
+                std::thread::park_timeout(PARK);
+            }
             continue;
         };
         match pipeline.process(&slot) {

@@ -11,6 +11,8 @@ pub mod ring;
 pub mod server;
 pub mod socket;
 
-pub use engine::{Engine, EngineOptions, Shared, SourceState, StateMsg, StatusEvent, Wake};
+pub use engine::{
+    Engine, EngineOptions, FrameWait, Shared, SourceState, StateMsg, StatusEvent, Wake,
+};
 pub use notify::Notifier;
 pub use server::{Server, ServerOptions};
