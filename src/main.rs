@@ -38,15 +38,11 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .init();
     let args = Args::parse();
+    // The daemon logs at its configuration's `log.level`, known once it has read the file.
+    if !matches!(args.command, Command::Serve(_)) {
+        cli::init_logging("warn");
+    }
     let result = match args.command {
         Command::Sim(a) => cli::sim::run(a),
         Command::Info(a) => cli::info::run(a),

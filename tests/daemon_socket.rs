@@ -37,6 +37,8 @@ impl Daemon {
         let child = Command::new(crate::util::bin())
             .args(["serve", "--config"])
             .arg(&config)
+            // The configuration's log level, not the caller's environment, is under test.
+            .env_remove("RUST_LOG")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -448,6 +450,23 @@ fn shutdown_tells_watchers_removes_the_socket_and_exits_zero() {
     let (status, err) = d.wait();
     assert!(status.success(), "exit status {status}: {err}");
     assert!(!sock.exists(), "the socket file is removed");
+}
+
+#[test]
+fn the_daemon_logs_at_its_configured_level() {
+    // The default, info: what it serves, and that it stopped.
+    let (status, err) = Daemon::looping("").stop();
+    assert!(status.success(), "{status}: {err}");
+    assert!(
+        err.contains("serving replay") && err.contains("with model") && err.contains("stopped"),
+        "{err}"
+    );
+    let (status, err) = Daemon::looping("[log]\nlevel = \"warn\"").stop();
+    assert!(status.success(), "{status}: {err}");
+    assert!(
+        !err.contains("serving") && !err.contains("stopped"),
+        "{err}"
+    );
 }
 
 #[test]

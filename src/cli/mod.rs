@@ -28,6 +28,19 @@ pub mod train;
 use anyhow::Context;
 use inflink::outfile::OutputFile;
 use std::io::Write;
+
+/// Sends log lines to stderr at `level` (`error` to `trace`) and above, unless `RUST_LOG` says
+/// otherwise.
+pub fn init_logging(level: &str) {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| level.into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .init();
+}
 use std::path::Path;
 
 /// Writes an 8-bit gray or RGB image as a PNG, atomically.

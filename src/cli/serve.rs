@@ -69,6 +69,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
     if a.model.is_some() {
         config.model = a.model;
     }
+    super::init_logging(&config.log_level);
     let stop = stop_on_signals()?;
     let source = config
         .source
