@@ -16,12 +16,12 @@ pub enum OutputError {
     #[error("{0}: already exists (use --force to overwrite it)")]
     Exists(PathBuf),
     /// The OS refused.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The destination.
         path: PathBuf,
         /// The OS error.
-        source: io::Error,
+        error: io::Error,
     },
 }
 
@@ -60,7 +60,7 @@ impl OutputFile {
             .tempfile_in(&dir)
             .map_err(|source| OutputError::Io {
                 path: path.clone(),
-                source,
+                error: source,
             })?;
         Ok(Self { tmp, path, force })
     }
@@ -83,7 +83,7 @@ impl OutputFile {
     pub fn commit(self) -> Result<(), OutputError> {
         let io = |source| OutputError::Io {
             path: self.path.clone(),
-            source,
+            error: source,
         };
         self.tmp.as_file().sync_all().map_err(io)?;
         let result = if self.force {
@@ -98,7 +98,7 @@ impl OutputFile {
             }
             Err(e) => Err(OutputError::Io {
                 path: self.path.clone(),
-                source: e.error,
+                error: e.error,
             }),
         }
     }

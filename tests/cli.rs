@@ -170,6 +170,26 @@ fn existing_outputs_are_kept_without_force() {
 }
 
 #[test]
+fn a_missing_input_is_named_with_the_reason_said_once() {
+    let dir = tempdir();
+    let missing = dir.path().join("gone.mcap");
+    let config = dir.path().join("gone.toml");
+    for args in [
+        vec!["replay", missing.to_str().unwrap()],
+        vec!["info", missing.to_str().unwrap()],
+        vec!["eval", missing.to_str().unwrap()],
+        vec!["serve", "--config", config.to_str().unwrap()],
+    ] {
+        let (ok, _, stderr) = run(&args);
+        assert!(!ok, "{args:?}");
+        // The OS error's text, whatever the platform calls it, appears once after the name.
+        let reason = std::fs::metadata(&missing).unwrap_err().to_string();
+        assert!(stderr.contains("gone."), "{args:?}: {stderr}");
+        assert_eq!(stderr.matches(&reason).count(), 1, "{args:?}: {stderr}");
+    }
+}
+
+#[test]
 fn info_on_a_file_that_is_not_a_recording_says_so_in_one_line() {
     let dir = tempdir();
     let f = dir.path().join("photo.png");

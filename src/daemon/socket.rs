@@ -22,14 +22,14 @@ pub enum SocketError {
     )]
     NoGroup(String),
     /// An OS call failed.
-    #[error("{path}: {what}: {source}")]
+    #[error("{path}: {what}: {error}")]
     Io {
         /// The socket path.
         path: PathBuf,
         /// What was being done.
         what: &'static str,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -67,7 +67,7 @@ pub fn bind(path: &Path, mode: u32, gid: Option<u32>) -> Result<UnixListener, So
         move |source| SocketError::Io {
             path: path.to_path_buf(),
             what,
-            source,
+            error: source,
         }
     };
     match std::fs::symlink_metadata(path) {

@@ -108,12 +108,12 @@ pub struct Model {
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// It could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// It is not a model file of any version.
     #[error("{path}: not an inflink model file ({problem})")]
@@ -153,7 +153,7 @@ impl Model {
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
             path: path.to_path_buf(),
-            source,
+            error: source,
         })?;
         let corrupt = |problem: String| ModelError::Corrupt {
             path: path.to_path_buf(),

@@ -57,12 +57,12 @@ pub enum PipelineError {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
     /// The frame's size does not match the device's.
-    #[error("frame {seq}: {source}")]
+    #[error("frame {seq}: {error}")]
     Size {
         /// The frame.
         seq: u64,
         /// What is wrong.
-        source: LayoutError,
+        error: LayoutError,
     },
 }
 
@@ -227,7 +227,7 @@ impl Pipeline {
         let eyes = split_eyes(slot.bytes(), d.layout, d.width, d.height, &mut self.images)
             .map_err(|source| FrameError::Size {
                 seq: slot.seq,
-                source,
+                error: source,
             })?;
         let t_split = Instant::now();
         self.latency.record(Stage::Split, t_split - start);

@@ -88,12 +88,12 @@ pub struct RecordingHeader {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     /// The file could not be opened or read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file does not start with the MCAP magic.
     #[error("{path}: not an MCAP file (it starts with {start})")]
@@ -123,10 +123,10 @@ pub enum RecordingError {
     },
     /// Writing failed.
     #[error("writing recording: {0}")]
-    Write(#[from] mcap::McapError),
+    Write(mcap::McapError),
     /// Writing failed at the OS level.
     #[error("writing recording: {0}")]
-    WriteIo(#[from] std::io::Error),
+    WriteIo(std::io::Error),
     /// A frame does not match the device descriptor.
     #[error("frame {seq}: {got} bytes, but the device descriptor says {want}")]
     FrameSize {
@@ -137,6 +137,20 @@ pub enum RecordingError {
         /// Bytes the descriptor implies.
         want: usize,
     },
+}
+
+// The wrapped errors are conversions, not sources: the message already ends with theirs, and
+// a chain printed in full (`{:#}`) would say it twice.
+impl From<mcap::McapError> for RecordingError {
+    fn from(e: mcap::McapError) -> Self {
+        Self::Write(e)
+    }
+}
+
+impl From<std::io::Error> for RecordingError {
+    fn from(e: std::io::Error) -> Self {
+        Self::WriteIo(e)
+    }
 }
 
 impl RecordingHeader {

@@ -188,7 +188,7 @@ impl RecordingReader<BufReader<File>> {
         let path = path.as_ref().to_path_buf();
         let io = |source| RecordingError::Io {
             path: path.clone(),
-            source,
+            error: source,
         };
         let file = File::open(&path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
@@ -216,7 +216,7 @@ impl<R: Read> RecordingReader<R> {
         let mut magic = [0u8; 8];
         let got = read_full(&mut src, &mut magic).map_err(|source| RecordingError::Io {
             path: path.clone(),
-            source,
+            error: source,
         })?;
         if got < 8 || magic != *mcap::MAGIC {
             let start: String = magic[..got]
@@ -679,7 +679,7 @@ impl<R: Read> RecordingReader<R> {
     fn read(&mut self, buf: &mut [u8]) -> Result<usize, RecordingError> {
         let n = read_full(&mut self.src, buf).map_err(|source| RecordingError::Io {
             path: self.path.clone(),
-            source,
+            error: source,
         })?;
         self.offset += n as u64;
         Ok(n)

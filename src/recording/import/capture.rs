@@ -57,13 +57,20 @@ pub struct Packet<'a> {
 pub enum CaptureError {
     /// Reading failed.
     #[error("reading: {0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
     /// The file is neither pcap nor pcapng.
     #[error("not a pcap or pcapng file")]
     NotACapture,
     /// The file header is damaged or cut off.
     #[error("the capture's file header is damaged or cut off ({0})")]
     BadHeader(String),
+}
+
+// A conversion, not a source: the message already ends with the OS error's.
+impl From<std::io::Error> for CaptureError {
+    fn from(e: std::io::Error) -> Self {
+        Self::Io(e)
+    }
 }
 
 /// One interface of a pcapng section.

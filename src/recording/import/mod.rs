@@ -372,7 +372,7 @@ impl Input {
                 })
                 .map_err(|source| RecordingError::Io {
                     path: p.clone(),
-                    source,
+                    error: source,
                 }),
             Self::Bytes(_, b) => Ok(Box::new(std::io::Cursor::new(b.clone()))),
         }
@@ -395,7 +395,7 @@ impl Input {
         let n = super::read_full(&mut self.open()?, &mut start).map_err(|source| {
             RecordingError::Io {
                 path: self.path(),
-                source,
+                error: source,
             }
         })?;
         Ok(FileKind::sniff(&start[..n]))

@@ -132,7 +132,7 @@ fn capture_error(input: &Input, e: CaptureError) -> RecordingError {
     match e {
         CaptureError::Io(source) => RecordingError::Io {
             path: input.path(),
-            source,
+            error: source,
         },
         other => RecordingError::BadMetadata {
             path: input.path(),

@@ -172,7 +172,7 @@ impl V4l2Dump {
             .read_to_end(&mut self.buffer)
             .map_err(|source| RecordingError::Io {
                 path: self.input.path(),
-                source,
+                error: source,
             })?;
         self.offset += got as u64;
         Ok(got)
@@ -196,7 +196,7 @@ impl V4l2Dump {
         let got = std::io::copy(&mut (&mut self.reader).take(n as u64), &mut std::io::sink())
             .map_err(|source| RecordingError::Io {
                 path: self.input.path(),
-                source,
+                error: source,
             })?;
         self.offset += got;
         Ok(got as usize)
