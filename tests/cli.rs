@@ -389,6 +389,33 @@ fn record_writes_frames_truth_and_states_and_a_sigterm_leaves_a_complete_file() 
     assert_eq!(v["frames"], 3, "{v}");
     assert_eq!(v["truth_frames"], 3);
     assert_eq!(v["states"], 3);
+    // A source slower than its nominal rate (no simulator renders 1000 frames a second here)
+    // is said to be; a recording replayed as fast as it goes has no rate to keep.
+    let fast = dir.path().join("fast.mcap");
+    let (ok, _, err) = crate::util::run(&[
+        "record",
+        "--source",
+        "sim:bend@1000",
+        "-o",
+        fast.to_str().unwrap(),
+        "--frames",
+        "10",
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("frames/s of its nominal 1000"), "{err}");
+    let copy = dir.path().join("copy.mcap");
+    let (ok, _, err) = crate::util::run(&[
+        "record",
+        "--source",
+        &format!("replay:{}", fast.display()),
+        "-o",
+        copy.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("10 frames in") && !err.contains("nominal"),
+        "{err}"
+    );
     // Stopped by SIGTERM instead of a count: the file is closed cleanly.
     let out2 = dir.path().join("term.mcap");
     let mut child = std::process::Command::new(crate::util::bin())

@@ -99,6 +99,8 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         };
         let mut writer = RecordingWriter::new(file, &header, options)?;
         let mut n = 0u64;
+        // Arrival times of the first and the last frame written, for the rate the source gave.
+        let mut span: Option<(Instant, Instant)> = None;
         loop {
             let done =
                 a.frames.is_some_and(|f| n >= f) || limit.is_some_and(|l| started.elapsed() >= l);
@@ -130,6 +132,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
                     }
                 }
                 n += 1;
+                span = Some((span.map_or(slot.arrived, |s| s.0), slot.arrived));
                 bar.inc(1);
             }
             capture.frames.give_back(slot);
@@ -144,20 +147,31 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             .into_inner()
             .map_err(|e| e.into_error())
             .context("flushing the recording")?;
-        (n, dropped)
+        (n, dropped, span)
     };
     capture.join();
     out.commit()?;
+    let seconds = started.elapsed().as_secs_f64();
+    let mut notes = String::new();
+    if written.1 > 0 {
+        notes += &format!(", {} dropped because the writer fell behind", written.1);
+    }
+    // A paced source that gave clearly fewer frames than its rate promises (a simulator
+    // rendering slower than asked, a camera losing frames) is worth a word: the file's rate
+    // is not the one asked for.
+    let rate = written.2.map_or(0.0, |(first, last)| {
+        (written.0 + written.1).saturating_sub(1) as f64 / (last - first).as_secs_f64()
+    });
+    if !lossless && written.0 >= 10 && rate < 0.9 * header.device.fps {
+        notes += &format!(
+            "; the source gave {rate:.1} frames/s of its nominal {}",
+            header.device.fps
+        );
+    }
     eprintln!(
-        "{}: {} frames in {:.1} s{}",
+        "{}: {} frames in {seconds:.1} s{notes}",
         a.output.display(),
         written.0,
-        started.elapsed().as_secs_f64(),
-        if written.1 > 0 {
-            format!(", {} dropped because the writer fell behind", written.1)
-        } else {
-            String::new()
-        }
     );
     Ok(())
 }
