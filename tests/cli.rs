@@ -453,6 +453,13 @@ fn bench_serves_every_state_to_every_client() {
     assert!(v["latency_us"]["vision"]["p50"].as_f64().unwrap() > 0.0);
     assert!(v["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= 120);
     assert!(v["peak_rss_mb"].as_f64().unwrap() > 1.0);
+    // With no client nothing reaches a socket: the table has no end-to-end row of zeros.
+    let (ok, out, err) = crate::util::run(&["bench", "--frames", "20", "--clients", "0"]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("    vision ") && !out.contains("end_to_end"),
+        "{out}"
+    );
 }
 
 #[test]

@@ -240,6 +240,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     );
     outln!("  latency, us        p50       p90       p99     p99.9       max");
     for (name, p) in &r.latency_us.0 {
+        // Nothing measured (end to end needs a watching client): no row, as in `replay`.
+        if p.count == 0 {
+            continue;
+        }
         outln!(
             "    {name:<11} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             p.p50,
