@@ -156,7 +156,7 @@ fn a_recording_without_truth_is_refused_by_name() {
         }
     }
     w.finish().unwrap();
-    let e = Dataset::load(&[path], None, &mut || {}).unwrap_err();
+    let e = Dataset::load(std::slice::from_ref(&path), None, &mut || {}).unwrap_err();
     assert!(matches!(e, DatasetError::NoTruth { .. }), "{e}");
     assert!(e.to_string().contains("no-truth.mcap") && e.to_string().contains("no ground truth"));
     // And through the command line, as a user meets it.
@@ -165,6 +165,23 @@ fn a_recording_without_truth_is_refused_by_name() {
     assert!(
         !ok && err.contains("no-truth.mcap") && err.contains("no ground truth"),
         "{err}"
+    );
+    // A usbmon capture of the same frames (which `replay` takes) is named as one.
+    let capture = dir.path().join("camera.pcap");
+    let (ok, _, err) = crate::util::run(&[
+        "convert",
+        path.to_str().unwrap(),
+        "-o",
+        capture.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let e = Dataset::load(std::slice::from_ref(&capture), None, &mut || {}).unwrap_err();
+    assert!(
+        matches!(e, DatasetError::NotARecording { .. })
+            && e.to_string().contains("camera.pcap")
+            && e.to_string().contains("usbmon capture (pcap)")
+            && e.to_string().contains("no ground truth"),
+        "{e}"
     );
 }
 

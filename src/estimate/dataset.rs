@@ -66,6 +66,16 @@ pub enum DatasetError {
         /// The file.
         path: PathBuf,
     },
+    /// The file is a capture or dump, not a recording: frames without truth.
+    #[error(
+        "{path}: a {kind}, which carries frames but no ground truth; training and evaluation need MCAP recordings with truth, as `inflink sim` makes"
+    )]
+    NotARecording {
+        /// The file.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
+    },
     /// The recording carries no calibration or geometry.
     #[error("{path}: no {what} in the recording's metadata")]
     Missing {
@@ -89,6 +99,29 @@ pub enum DatasetError {
     Empty,
 }
 
+/// A file that is not MCAP but another input `replay` takes (a usbmon capture, a v4l2-ctl
+/// dump) is named as what it is; any other error stays the reader's.
+fn not_a_recording(path: &Path, e: RecordingError) -> DatasetError {
+    use crate::recording::import::FileKind;
+    if !matches!(e, RecordingError::NotMcap { .. }) {
+        return e.into();
+    }
+    let mut start = [0u8; 16];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read(&mut f, &mut start))
+        .unwrap_or(0);
+    match FileKind::sniff(&start[..n]) {
+        kind @ (FileKind::Pcap | FileKind::PcapNg | FileKind::V4l2Hdr) => {
+            DatasetError::NotARecording {
+                path: path.to_path_buf(),
+                kind: kind.name(),
+            }
+        }
+        // Anything else could be a raw dump or nothing at all: the reader's words stand.
+        _ => e.into(),
+    }
+}
+
 /// How to binarise each file: `Some(clip)` forces CLAHE (or plain Otsu with `Some(None)`),
 /// `None` follows the recording (CLAHE at [`LED_CLAHE_CLIP`] when its provenance says LED).
 pub type ClaheChoice = Option<Option<f64>>;
@@ -107,7 +140,7 @@ impl Dataset {
         let first = paths.first().ok_or(DatasetError::Empty)?;
         let mut out: Option<Dataset> = None;
         for (fi, path) in paths.iter().enumerate() {
-            let mut r = RecordingReader::open(path)?;
+            let mut r = RecordingReader::open(path).map_err(|e| not_a_recording(path, e))?;
             let h = r.header().clone();
             let missing = |what| DatasetError::Missing {
                 path: path.clone(),
