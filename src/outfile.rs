@@ -58,9 +58,9 @@ impl OutputFile {
             // The final file gets the usual 0644 (less the umask), not the 0600 of a temporary.
             .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))
             .tempfile_in(&dir)
-            .map_err(|source| OutputError::Io {
+            .map_err(|error| OutputError::Io {
                 path: path.clone(),
-                error: source,
+                error: without_temporary_name(error, &dir),
             })?;
         Ok(Self { tmp, path, force })
     }
@@ -104,6 +104,24 @@ impl OutputFile {
     }
 }
 
+/// The OS error of creating the temporary in `dir`, without the temporary's own name that
+/// `tempfile` adds (a user asked for the final name, and never saw the other): a missing
+/// directory is said to be one.
+fn without_temporary_name(error: io::Error, dir: &Path) -> io::Error {
+    // tempfile keeps the OS error private in a wrapper that says "<reason> at path <name>".
+    let said = error.to_string();
+    let reason = said
+        .split_once(" at path ")
+        .map_or(said.as_str(), |(head, _)| head);
+    let message = match error.kind() {
+        io::ErrorKind::NotFound => {
+            format!("directory {} does not exist ({reason})", dir.display())
+        }
+        _ => reason.to_string(),
+    };
+    io::Error::new(error.kind(), message)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,10 +151,17 @@ mod tests {
     #[test]
     fn missing_directory_is_an_error_naming_the_file() {
         let e = OutputFile::create("/nonexistent-dir-inflink/x.mcap", false).unwrap_err();
+        let said = e.to_string();
         assert!(
-            e.to_string()
-                .starts_with("/nonexistent-dir-inflink/x.mcap:"),
-            "{e}"
+            said.starts_with("/nonexistent-dir-inflink/x.mcap:"),
+            "{said}"
         );
+        assert!(
+            said.contains("directory /nonexistent-dir-inflink does not exist"),
+            "{said}"
+        );
+        // The temporary's name is tempfile's business, not the user's.
+        assert!(!said.contains(".partial"), "{said}");
+        assert_eq!(said.matches("os error").count(), 1, "{said}");
     }
 }
