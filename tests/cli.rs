@@ -403,6 +403,40 @@ fn record_writes_frames_truth_and_states_and_a_sigterm_leaves_a_complete_file() 
     ]);
     assert!(ok, "{err}");
     assert!(err.contains("frames/s of its nominal 1000"), "{err}");
+    // The same summary for a script, checked against what `info` reads back from the file.
+    let slow = dir.path().join("slow.mcap");
+    let (ok, out, err) = crate::util::run(&[
+        "record",
+        "--source",
+        "sim:bend@1000",
+        "-o",
+        slow.to_str().unwrap(),
+        "--frames",
+        "10",
+        "--state",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        !err.contains("nominal"),
+        "the summary is the JSON alone: {err}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let (ok, info, err) = crate::util::run(&["info", slow.to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let i: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert_eq!(v["frames"], i["frames"], "{v} {i}");
+    assert_eq!(v["states"], i["states"], "{v} {i}");
+    assert_eq!(
+        (v["paced"].clone(), v["dropped"].clone()),
+        (true.into(), 0.into()),
+        "{v}"
+    );
+    let rate = v["source_frames_per_second"].as_f64().unwrap();
+    assert!(
+        rate > 0.0 && rate < 900.0 && v["slow_source"] == true,
+        "{v}"
+    );
     let copy = dir.path().join("copy.mcap");
     let (ok, _, err) = crate::util::run(&[
         "record",

@@ -55,6 +55,10 @@ pub struct RecordArgs {
     /// larger and decode about twice as fast.
     #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
     compression: ChunkCompression,
+    /// Print the summary as one JSON object on stdout (frames, states, drops, the rate the
+    /// source gave) instead of a line on stderr.
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(a: RecordArgs) -> anyhow::Result<()> {
@@ -98,7 +102,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             ..WriterOptions::default()
         };
         let mut writer = RecordingWriter::new(file, &header, options)?;
-        let mut n = 0u64;
+        let (mut n, mut states) = (0u64, 0u64);
         // Arrival times of the first and the last frame written, for the rate the source gave.
         let mut span: Option<(Instant, Instant)> = None;
         loop {
@@ -129,6 +133,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
                     if p.process(&slot).is_ok() {
                         let line = std::str::from_utf8(p.json_line()).unwrap_or_default();
                         writer.write_state(slot.seq, slot.host_ns, line.trim_end())?;
+                        states += 1;
                     }
                 }
                 n += 1;
@@ -147,7 +152,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             .into_inner()
             .map_err(|e| e.into_error())
             .context("flushing the recording")?;
-        (n, dropped, span)
+        (n, dropped, span, states)
     };
     capture.join();
     out.commit()?;
@@ -159,10 +164,22 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     // A paced source that gave clearly fewer frames than its rate promises (a simulator
     // rendering slower than asked, a camera losing frames) is worth a word: the file's rate
     // is not the one asked for.
-    let rate = written.2.map_or(0.0, |(first, last)| {
-        (written.0 + written.1).saturating_sub(1) as f64 / (last - first).as_secs_f64()
+    let rate = written.2.and_then(|(first, last)| {
+        let gaps = (written.0 + written.1).saturating_sub(1) as f64;
+        Some(gaps / (last - first).as_secs_f64()).filter(|r| r.is_finite())
     });
-    if !lossless && written.0 >= 10 && rate < 0.9 * header.device.fps {
+    let slow = rate.filter(|&r| !lossless && written.0 >= 10 && r < 0.9 * header.device.fps);
+    if a.json {
+        let v = serde_json::json!({
+            "output": a.output, "frames": written.0, "states": written.3,
+            "dropped": written.1, "seconds": seconds, "paced": !lossless,
+            "nominal_frames_per_second": header.device.fps,
+            "source_frames_per_second": rate, "slow_source": slow.is_some(),
+        });
+        outln!("{v}");
+        return Ok(());
+    }
+    if let Some(rate) = slow {
         notes += &format!(
             "; the source gave {rate:.1} frames/s of its nominal {}",
             header.device.fps
