@@ -526,6 +526,17 @@ fn replay_prints_one_state_per_frame_and_a_summary_against_truth() {
     assert!(v["truth"]["rmse"].as_f64().unwrap() < 2e-3, "{v}");
     let (ok, _, err) = crate::util::run(&["replay", "/nonexistent.mcap"]);
     assert!(!ok && err.contains("/nonexistent.mcap"), "{err}");
+    // Cut inside its first chunk: no state, the damage said, and no latency table of nothing.
+    let dir = crate::util::tempdir();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &std::fs::read(&rec).unwrap()[..100_000]).unwrap();
+    let (_, out, err) = crate::util::run(&["replay", cut.to_str().unwrap()]);
+    assert!(out.is_empty(), "{out}");
+    assert!(
+        err.contains("0 states from 0 frames") && err.contains("cut off inside the chunk"),
+        "{err}"
+    );
+    assert!(!err.contains("latency"), "{err}");
 }
 
 /// The LinkStates of a replay, without the timing field and the source-specific ones.

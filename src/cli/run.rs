@@ -146,7 +146,10 @@ impl RunSummary {
             self.bad_frames
         );
         let _ = writeln!(s, "  model {}", self.model);
-        let _ = writeln!(s, "  latency, us      p50      p90      p99      max");
+        // No header over no rows (a recording damaged before its first frame).
+        if self.latency_us.0.iter().any(|(_, p)| p.count > 0) {
+            let _ = writeln!(s, "  latency, us      p50      p90      p99      max");
+        }
         for (name, p) in &self.latency_us.0 {
             if p.count > 0 {
                 let _ = writeln!(
