@@ -78,6 +78,57 @@ pub fn parse(line: &str) -> Result<Request, String> {
     }
 }
 
+/// One line of a client's input, as [`RequestLines`] finds it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Line<'a> {
+    /// A complete line, without its newline (and without any carriage returns).
+    Request(&'a [u8]),
+    /// A line that grew past [`MAX_REQUEST`] bytes: refused once; what follows up to its
+    /// newline is skipped.
+    TooLong,
+}
+
+/// Splits the bytes a client sends, in whatever pieces they arrive, into request lines of at
+/// most [`MAX_REQUEST`] bytes. Holds at most that many bytes between calls, so a client
+/// cannot make the server buffer without bound.
+#[derive(Debug, Default)]
+pub struct RequestLines {
+    input: Vec<u8>,
+    discarding: bool,
+}
+
+impl RequestLines {
+    /// A splitter with its buffer allocated.
+    pub fn new() -> Self {
+        Self {
+            input: Vec::with_capacity(MAX_REQUEST),
+            discarding: false,
+        }
+    }
+
+    /// Feeds `bytes`, calling `line` for each line they complete and once for each line
+    /// that grows too long.
+    pub fn push(&mut self, bytes: &[u8], mut line: impl FnMut(Line<'_>)) {
+        for &b in bytes {
+            if b == b'\n' {
+                if !self.discarding {
+                    line(Line::Request(&self.input));
+                }
+                self.discarding = false;
+                self.input.clear();
+            } else if self.discarding || b == b'\r' {
+                // A CRLF line is the same request as an LF one.
+            } else if self.input.len() >= MAX_REQUEST {
+                self.discarding = true;
+                self.input.clear();
+                line(Line::TooLong);
+            } else {
+                self.input.push(b);
+            }
+        }
+    }
+}
+
 fn truncate(s: &str, n: usize) -> &str {
     match s.char_indices().nth(n) {
         Some((i, _)) => &s[..i],
@@ -203,5 +254,42 @@ mod tests {
         assert!(e.contains("unknown field"), "{e}");
         let e = parse("?STATE=1;").unwrap_err();
         assert!(e.contains("takes no argument"), "{e}");
+    }
+
+    /// The lines `bytes` make when fed in pieces of `piece` bytes, `None` for a refusal.
+    fn lines_of(bytes: &[u8], piece: usize) -> Vec<Option<Vec<u8>>> {
+        let (mut split, mut out) = (RequestLines::new(), Vec::new());
+        for chunk in bytes.chunks(piece) {
+            split.push(chunk, |l| {
+                out.push(match l {
+                    Line::Request(r) => Some(r.to_vec()),
+                    Line::TooLong => None,
+                })
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn lines_are_the_same_however_the_bytes_arrive() {
+        let long = vec![b'x'; MAX_REQUEST + 10];
+        let mut bytes = b"?STATE;\r\n\n".to_vec();
+        bytes.extend_from_slice(&long);
+        bytes.extend_from_slice(b"\n?STATS;\n?VERS");
+        let want = vec![
+            Some(b"?STATE;".to_vec()),
+            Some(Vec::new()),
+            None,
+            Some(b"?STATS;".to_vec()),
+        ];
+        for piece in [1, 2, 7, MAX_REQUEST, bytes.len()] {
+            assert_eq!(lines_of(&bytes, piece), want, "in pieces of {piece}");
+        }
+        // A line of exactly the limit is a request; one byte more is refused.
+        let mut at = vec![b'y'; MAX_REQUEST];
+        at.push(b'\n');
+        assert_eq!(lines_of(&at, 5), vec![Some(at[..MAX_REQUEST].to_vec())]);
+        at.insert(0, b'y');
+        assert_eq!(lines_of(&at, 5), vec![None]);
     }
 }

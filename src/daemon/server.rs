@@ -63,8 +63,7 @@ enum Msg {
 
 struct Client {
     stream: UnixStream,
-    input: Vec<u8>,
-    discarding: bool,
+    input: protocol::RequestLines,
     out: VecDeque<u8>,
     /// Length and kind of each queued message, oldest first.
     msgs: VecDeque<(usize, Msg)>,
@@ -112,8 +111,7 @@ impl Client {
     fn new(stream: UnixStream, queue_bytes: usize) -> Self {
         Self {
             stream,
-            input: Vec::with_capacity(MAX_REQUEST + 1),
-            discarding: false,
+            input: protocol::RequestLines::new(),
             out: VecDeque::with_capacity(queue_bytes),
             msgs: VecDeque::with_capacity(64),
             sent: 0,
@@ -359,38 +357,28 @@ impl View<'_> {
 /// Handles the bytes a client sent: complete lines are requests; an over-long line is refused
 /// and skipped up to its newline.
 fn handle_input(client: &mut Client, bytes: &[u8], view: &View, cap: usize) {
-    for &b in bytes {
-        if b == b'\n' {
-            if !client.discarding {
-                let reply = match std::str::from_utf8(&client.input) {
-                    Ok(s) if s.trim().is_empty() => None,
-                    Ok(s) => Some(match protocol::parse(s) {
-                        Ok(req) => view.reply(req, client),
-                        Err(m) => protocol::error(&m),
-                    }),
-                    Err(_) => Some(protocol::error("request is not UTF-8")),
-                };
-                if let Some(r) = reply {
-                    let d = client.enqueue(&r, Msg::Other, cap);
-                    client.note_drops(d);
-                }
-            }
-            client.discarding = false;
-            client.input.clear();
-        } else if !client.discarding {
-            if client.input.len() >= MAX_REQUEST {
-                client.discarding = true;
-                client.input.clear();
-                let e =
-                    protocol::error(&format!("request longer than {MAX_REQUEST} bytes refused"));
-                let d = client.enqueue(&e, Msg::Other, cap);
-                client.note_drops(d);
-            } else if b != b'\r' {
-                // A CRLF line is the same request as an LF one.
-                client.input.push(b);
-            }
+    // The splitter is lent out while its lines are answered into the client's queue.
+    let mut lines = std::mem::take(&mut client.input);
+    lines.push(bytes, |line| {
+        let reply = match line {
+            protocol::Line::Request(raw) => match std::str::from_utf8(raw) {
+                Ok(s) if s.trim().is_empty() => None,
+                Ok(s) => Some(match protocol::parse(s) {
+                    Ok(req) => view.reply(req, client),
+                    Err(m) => protocol::error(&m),
+                }),
+                Err(_) => Some(protocol::error("request is not UTF-8")),
+            },
+            protocol::Line::TooLong => Some(protocol::error(&format!(
+                "request longer than {MAX_REQUEST} bytes refused"
+            ))),
+        };
+        if let Some(r) = reply {
+            let d = client.enqueue(&r, Msg::Other, cap);
+            client.note_drops(d);
         }
-    }
+    });
+    client.input = lines;
 }
 
 impl Server {
