@@ -5,12 +5,14 @@
 # arrival to the state written to each client's socket; drops), its peak resident memory, and
 # how many states each client received.
 #
-# Usage: tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+# Usage: [WAIT=park|spin] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+# WAIT sets the daemon's pipeline.wait (default park).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 clients=${1:-16}
 seconds=${2:-20}
 rec=${3:-recordings/stereo-multi.mcap}
+wait_mode=${WAIT:-park}
 bin=target/release/inflink
 cargo build --release --quiet
 dir=$(mktemp -d)
@@ -23,6 +25,8 @@ realtime = true
 loop = true
 [socket]
 path = "$sock"
+[pipeline]
+wait = "$wait_mode"
 TOML
 "$bin" serve --config "$dir/inflink.toml" 2>"$dir/serve.log" &
 daemon=$!
