@@ -95,7 +95,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         host_ns: 0,
         bytes: Vec::with_capacity(header.device.frame_bytes()),
     };
-    let written = {
+    let (frames, dropped, span, states) = {
         let file = std::io::BufWriter::with_capacity(1 << 20, out.file());
         let options = WriterOptions {
             compression: a.compression,
@@ -158,21 +158,22 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     out.commit()?;
     let seconds = started.elapsed().as_secs_f64();
     let mut notes = String::new();
-    if written.1 > 0 {
-        notes += &format!(", {} dropped because the writer fell behind", written.1);
+    if dropped > 0 {
+        notes += &format!(", {dropped} dropped because the writer fell behind");
     }
     // A paced source that gave clearly fewer frames than its rate promises (a simulator
     // rendering slower than asked, a camera losing frames) is worth a word: the file's rate
     // is not the one asked for.
-    let rate = written.2.and_then(|(first, last)| {
-        let gaps = (written.0 + written.1).saturating_sub(1) as f64;
-        Some(gaps / (last - first).as_secs_f64()).filter(|r| r.is_finite())
-    });
-    let slow = rate.filter(|&r| !lossless && written.0 >= 10 && r < 0.9 * header.device.fps);
+    let rate = span
+        .map(|(first, last)| {
+            (frames + dropped).saturating_sub(1) as f64 / (last - first).as_secs_f64()
+        })
+        .filter(|r| r.is_finite());
+    let slow = rate.filter(|&r| !lossless && frames >= 10 && r < 0.9 * header.device.fps);
     if a.json {
         let v = serde_json::json!({
-            "output": a.output, "frames": written.0, "states": written.3,
-            "dropped": written.1, "seconds": seconds, "paced": !lossless,
+            "output": a.output, "frames": frames, "states": states,
+            "dropped": dropped, "seconds": seconds, "paced": !lossless,
             "nominal_frames_per_second": header.device.fps,
             "source_frames_per_second": rate, "slow_source": slow.is_some(),
         });
@@ -188,7 +189,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     eprintln!(
         "{}: {} frames in {seconds:.1} s{notes}",
         a.output.display(),
-        written.0,
+        frames,
     );
     Ok(())
 }

@@ -146,18 +146,23 @@ impl RunSummary {
             self.bad_frames
         );
         let _ = writeln!(s, "  model {}", self.model);
-        // No header over no rows (a recording damaged before its first frame).
-        if self.latency_us.0.iter().any(|(_, p)| p.count > 0) {
+        // Stages with nothing measured get no row, and no rows no header (a recording
+        // damaged before its first frame).
+        let mut rows = self
+            .latency_us
+            .0
+            .iter()
+            .filter(|(_, p)| p.count > 0)
+            .peekable();
+        if rows.peek().is_some() {
             let _ = writeln!(s, "  latency, us      p50      p90      p99      max");
         }
-        for (name, p) in &self.latency_us.0 {
-            if p.count > 0 {
-                let _ = writeln!(
-                    s,
-                    "    {name:<11} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
-                    p.p50, p.p90, p.p99, p.max
-                );
-            }
+        for (name, p) in rows {
+            let _ = writeln!(
+                s,
+                "    {name:<11} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+                p.p50, p.p90, p.p99, p.max
+            );
         }
         if let Some(t) = &self.truth {
             let _ = writeln!(
