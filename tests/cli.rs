@@ -497,6 +497,51 @@ fn bench_serves_every_state_to_every_client() {
 }
 
 #[test]
+fn bench_plots_latency_against_percentile_as_far_as_the_samples_reach() {
+    let dir = tempdir();
+    let png = dir.path().join("latency.png");
+    let args = [
+        "bench",
+        "--frames",
+        "40",
+        "--clients",
+        "3",
+        "--plot",
+        png.to_str().unwrap(),
+    ];
+    let (ok, out, err) = run(&args);
+    assert!(ok, "{err}");
+    assert!(out.contains(&format!("wrote {}", png.display())), "{out}");
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (900, 560));
+    // Vision's curve (green) has 40 samples, which resolve 1.6 nines; end to end (black) has
+    // one per state and client, 120, which reach 2.1 nines, further right. Both lie in the
+    // top part of the plot (the slowest curves, on a logarithmic axis), above the legend.
+    let rightmost = |c: [u8; 3]| {
+        img.enumerate_pixels()
+            .filter(|(_, y, p)| p.0 == c && *y > 45 && *y < 350)
+            .map(|(x, _, _)| x)
+            .max()
+            .unwrap_or(0)
+    };
+    let (vision, e2e) = (rightmost([44, 160, 44]), rightmost([30, 30, 30]));
+    assert!(
+        vision > 100 && e2e > vision + 50,
+        "vision ends at x {vision}, end to end at {e2e}"
+    );
+    // A plot that exists is kept unless --force says otherwise.
+    let (ok, _, err) = run(&args);
+    assert!(
+        !ok && err.contains("latency.png") && err.contains("--force"),
+        "{err}"
+    );
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    let (ok, _, err) = run(&forced);
+    assert!(ok, "{err}");
+}
+
+#[test]
 fn replay_prints_one_state_per_frame_and_a_summary_against_truth() {
     let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-bend.mcap");
     let (ok, out, err) = crate::util::run(&["replay", rec.to_str().unwrap()]);

@@ -1,10 +1,11 @@
 //! `inflink bench`: the daemon's latency and throughput, measured through its real path.
 
+use super::plot::latency_by_percentile;
 use super::run::pipeline_for;
 use anyhow::Context;
 use clap::Args;
 use inflink::daemon::{Engine, EngineOptions, Notifier, Server, ServerOptions, socket};
-use inflink::pipeline::LatencyReport;
+use inflink::pipeline::{LatencyReport, PercentileCurve, Stage};
 use inflink::source::{FrameSlot, Next, Source, SourceError, SourceInfo};
 use inflink::source::{ReplayOptions, ReplaySource};
 use serde::Serialize;
@@ -31,6 +32,7 @@ use std::time::Instant;
 ///   inflink bench
 ///   inflink bench recordings/stereo-led.mcap --frames 5000
 ///   inflink bench --realtime --clients 16 --frames 3000 --json
+///   inflink bench --realtime --clients 16 --plot latency.png
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -57,6 +59,13 @@ pub struct BenchArgs {
     /// section).
     #[arg(long)]
     spin: bool,
+    /// Draw each stage's latency and the end-to-end latency against percentile to OUT.png
+    /// (latency on a logarithmic axis, percentiles spread so the tail shows).
+    #[arg(long, value_name = "OUT.png")]
+    plot: Option<PathBuf>,
+    /// Replace the plot if it exists.
+    #[arg(long)]
+    force: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -77,6 +86,11 @@ struct BenchReport {
     latency_us: LatencyReport,
     peak_rss_mb: f64,
 }
+
+/// The plot's resolution in nines (50 points from the median to p99.9) and how far into the
+/// tail it goes (p99.99, where the samples reach).
+const PLOT_STEP: f64 = 0.02;
+const PLOT_NINES: f64 = 4.0;
 
 /// Holds the first frame back until every client is watching, so each sees every state.
 struct Gated {
@@ -203,6 +217,25 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         .map(|p| p.latency().report())
         .unwrap_or_default();
     latency_us.push("end_to_end", e2e.percentiles());
+    if let (Some(path), Some(p)) = (&a.plot, &pipeline) {
+        let stages = p.latency();
+        let mut curves: Vec<(&str, PercentileCurve)> = Stage::ALL
+            .iter()
+            .map(|&s| (s.name(), stages.get(s).by_percentile(PLOT_STEP, PLOT_NINES)))
+            .collect();
+        curves.push(("end to end", e2e.by_percentile(PLOT_STEP, PLOT_NINES)));
+        let name = input
+            .file_name()
+            .unwrap_or(input.as_os_str())
+            .to_string_lossy();
+        let mode = if a.realtime { "real time" } else { "lossless" };
+        let title = format!(
+            "inflink bench: latency by percentile ({name}, {mode}, {} clients)",
+            a.clients
+        );
+        let c = latency_by_percentile(title, &curves).render(900, 560);
+        super::write_png(path, c.width as u32, c.height as u32, true, &c.rgb, a.force)?;
+    }
     let states = a.frames.min(c.processed.load(Relaxed));
     let r = BenchReport {
         input: input.display().to_string(),
@@ -254,5 +287,8 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         );
     }
     outln!("  peak resident memory {:.1} MiB", r.peak_rss_mb);
+    if let Some(path) = &a.plot {
+        outln!("wrote {}", path.display());
+    }
     Ok(())
 }

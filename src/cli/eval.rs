@@ -385,6 +385,7 @@ fn plots(
                 y_label: "deflection (mm)".into(),
                 series,
                 markers: Vec::new(),
+                ..Plot::default()
             },
         )?;
     }
@@ -418,6 +419,7 @@ fn plots(
             y_label: "validation RMSE (mm)".into(),
             series,
             markers: Vec::new(),
+            ..Plot::default()
         },
     )?;
     // Contact profile for the deepest contact the rule detects (else the deepest).
@@ -485,6 +487,7 @@ fn plots(
                 y_label: "residual shape (training scatters)".into(),
                 series,
                 markers,
+                ..Plot::default()
             },
         )?;
     }

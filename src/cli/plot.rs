@@ -4,6 +4,7 @@
 
 use super::draw::Canvas;
 use ab_glyph::{Font, FontRef, PxScale, ScaleFont};
+use inflink::pipeline::PercentileCurve;
 
 /// The font, compiled in.
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
@@ -32,6 +33,7 @@ pub struct Series {
 }
 
 /// A plot to render.
+#[derive(Default)]
 pub struct Plot {
     /// Title above the axes.
     pub title: String,
@@ -43,6 +45,23 @@ pub struct Plot {
     pub series: Vec<Series>,
     /// Vertical markers: position and label.
     pub markers: Vec<(f64, String)>,
+    /// Ticks of the horizontal axis, `(position, label)`; empty for round numbers over the
+    /// data (a caller that plots transformed values, as logarithms, labels them here).
+    pub x_ticks: Vec<(f64, String)>,
+    /// Ticks of the vertical axis, as `x_ticks`.
+    pub y_ticks: Vec<(f64, String)>,
+    /// Where the legend goes.
+    pub legend: Legend,
+}
+
+/// A corner inside the axes for the legend.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Legend {
+    /// Top right.
+    #[default]
+    TopRight,
+    /// Bottom right.
+    BottomRight,
 }
 
 const WHITE: [u8; 3] = [255, 255, 255];
@@ -180,15 +199,29 @@ impl Plot {
         let (y0, y1) = (y0 - 0.05 * (y1 - y0), y1 + 0.05 * (y1 - y0));
         let sx = |x: f64| left + (x - x0) / (x1 - x0) * pw;
         let sy = |y: f64| top + (y1 - y) / (y1 - y0) * ph;
-        for t in ticks(x0, x1, 6) {
+        let chosen = |given: &[(f64, String)], lo: f64, hi: f64| -> Vec<(f64, String)> {
+            if given.is_empty() {
+                ticks(lo, hi, 6)
+                    .into_iter()
+                    .map(|t| (t, tick_label(t)))
+                    .collect()
+            } else {
+                given
+                    .iter()
+                    .filter(|t| t.0 >= lo - 1e-9 * (hi - lo) && t.0 <= hi + 1e-9 * (hi - lo))
+                    .cloned()
+                    .collect()
+            }
+        };
+        for (t, label) in chosen(&self.x_ticks, x0, x1) {
             c.line((sx(t), top), (sx(t), top + ph), GRID);
             c.line((sx(t), top + ph), (sx(t), top + ph + 5.0), INK);
-            c.text(sx(t), top + ph + 20.0, &tick_label(t), 13.0, INK, 0.5);
+            c.text(sx(t), top + ph + 20.0, &label, 13.0, INK, 0.5);
         }
-        for t in ticks(y0, y1, 6) {
+        for (t, label) in chosen(&self.y_ticks, y0, y1) {
             c.line((left, sy(t)), (left + pw, sy(t)), GRID);
             c.line((left - 5.0, sy(t)), (left, sy(t)), INK);
-            c.text(left - 8.0, sy(t) + 4.0, &tick_label(t), 13.0, INK, 1.0);
+            c.text(left - 8.0, sy(t) + 4.0, &label, 13.0, INK, 1.0);
         }
         c.line((left, top), (left, top + ph), INK);
         c.line((left, top + ph), (left + pw, top + ph), INK);
@@ -240,8 +273,11 @@ impl Plot {
                 }
             }
         }
-        // Legend, top right inside the axes.
-        let mut ly = top + 20.0;
+        // Legend, in its corner inside the axes.
+        let mut ly = match self.legend {
+            Legend::TopRight => top + 20.0,
+            Legend::BottomRight => top + ph - 10.0 - 18.0 * (self.series.len() as f64 - 1.0),
+        };
         for s in &self.series {
             let lx = left + pw - 190.0;
             match s.style {
@@ -255,6 +291,76 @@ impl Plot {
             ly += 18.0;
         }
         c
+    }
+}
+
+/// Eight colours for the pipeline's seven stages and end to end (the last two, the totals, in
+/// gray and black).
+const LATENCY_COLORS: [[u8; 3]; 8] = [
+    PALETTE[0],
+    PALETTE[5],
+    PALETTE[2],
+    PALETTE[3],
+    PALETTE[4],
+    [140, 86, 75],
+    [150, 150, 150],
+    INK,
+];
+
+/// Latency against percentile for named histograms (`(name, curve)`, see
+/// [`inflink::pipeline::Latency::by_percentile`]), latency on a logarithmic axis: a stage's
+/// body and its tail, and stages of microseconds and milliseconds, in one picture.
+pub fn latency_by_percentile(title: String, curves: &[(&str, PercentileCurve)]) -> Plot {
+    let series: Vec<Series> = curves
+        .iter()
+        .filter(|(_, c)| !c.is_empty())
+        .enumerate()
+        .map(|(k, (name, c))| Series {
+            label: (*name).into(),
+            color: LATENCY_COLORS[k % LATENCY_COLORS.len()],
+            style: Style::Line,
+            points: c.iter().map(|&(x, us)| (x, us.max(1e-3).log10())).collect(),
+        })
+        .collect();
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold((f64::MAX, f64::MIN), |(lo, hi), y| (lo.min(y), hi.max(y)));
+    let mut y_ticks = Vec::new();
+    if lo <= hi {
+        for decade in (lo.floor() as i32)..=(hi.ceil() as i32) {
+            for m in [1.0, 2.0, 5.0] {
+                let us = m * 10f64.powi(decade);
+                let label = if us >= 1000.0 {
+                    format!("{} ms", tick_label(us / 1000.0))
+                } else {
+                    format!("{} us", tick_label(us))
+                };
+                y_ticks.push((us.log10(), label));
+            }
+        }
+    }
+    let x_ticks = [
+        (0.0, "min"),
+        (2f64.log10(), "50%"),
+        (1.0, "90%"),
+        (2.0, "99%"),
+        (3.0, "99.9%"),
+        (4.0, "99.99%"),
+    ]
+    .into_iter()
+    .map(|(x, l)| (x, l.to_string()))
+    .collect();
+    Plot {
+        title,
+        // The tail rises to the top right, and the short stages' curves stay low.
+        legend: Legend::BottomRight,
+        x_label: "percentile (the share of frames at or below the latency)".into(),
+        y_label: "latency".into(),
+        series,
+        x_ticks,
+        y_ticks,
+        ..Plot::default()
     }
 }
 

@@ -81,6 +81,32 @@ impl Latency {
     }
 }
 
+/// Latency against percentile, as HdrHistogram's plots draw it: `(nines, microseconds)` with
+/// `nines = -log10(1 - q)` for quantile `q` (0 the smallest sample, 1 the 90th percentile, 2
+/// the 99th, 3 the 99.9th), so that the tail gets as much room as the body.
+pub type PercentileCurve = Vec<(f64, f64)>;
+
+impl Latency {
+    /// The latency at every `step` nines from the smallest sample up to the quantile that the
+    /// samples still resolve (`log10(count)` nines, at most `max_nines`), then the largest
+    /// sample at that last position; empty without samples.
+    pub fn by_percentile(&self, step: f64, max_nines: f64) -> PercentileCurve {
+        let n = self.h.len();
+        if n == 0 || step <= 0.0 {
+            return Vec::new();
+        }
+        let us = |ns: u64| ns as f64 / 1000.0;
+        let top = (n as f64).log10().min(max_nines);
+        let mut curve: PercentileCurve = (0..)
+            .map(|k| f64::from(k) * step)
+            .take_while(|&x| x < top)
+            .map(|x| (x, us(self.h.value_at_quantile(1.0 - 10f64.powf(-x)))))
+            .collect();
+        curve.push((top, us(self.h.max())));
+        curve
+    }
+}
+
 /// The stages of the pipeline, in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
@@ -185,5 +211,45 @@ impl Serialize for LatencyReport {
             m.serialize_entry(k, v)?;
         }
         m.end()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_percentile_curve_of_uniform_samples_follows_their_quantiles() {
+        let mut l = Latency::default();
+        assert!(l.by_percentile(0.1, 3.0).is_empty());
+        // 1 to 10 000 us, each once: the latency at quantile q is 10 000 q us.
+        for us in 1..=10_000u64 {
+            l.record(Duration::from_micros(us));
+        }
+        let curve = l.by_percentile(0.25, 3.0);
+        assert!(
+            curve
+                .windows(2)
+                .all(|w| w[0].0 < w[1].0 && w[0].1 <= w[1].1)
+        );
+        for &(x, got) in &curve[..curve.len() - 1] {
+            let want = 10_000.0 * (1.0 - 10f64.powf(-x));
+            // Three significant digits, and a sample's own width.
+            assert!(
+                (got - want).abs() <= 1e-3 * want + 1.0,
+                "{x} nines: {got} against {want}"
+            );
+        }
+        assert_eq!(curve.last(), Some(&(3.0, l.percentiles().max)));
+        assert!((l.percentiles().max - 10_000.0).abs() < 10.0);
+        // Ten samples resolve one nine, not three.
+        let mut few = Latency::default();
+        (1..=10).for_each(|ms| few.record(Duration::from_millis(ms)));
+        let curve = few.by_percentile(0.5, 3.0);
+        assert_eq!(
+            curve.iter().map(|p| p.0).collect::<Vec<_>>(),
+            [0.0, 0.5, 1.0]
+        );
+        assert!((curve[2].1 - 10_000.0).abs() < 10.0);
     }
 }

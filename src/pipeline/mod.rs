@@ -11,7 +11,7 @@ pub mod latency;
 pub mod score;
 pub mod state;
 
-pub use latency::{Latency, LatencyReport, Percentiles, Stage, StageLatency};
+pub use latency::{Latency, LatencyReport, PercentileCurve, Percentiles, Stage, StageLatency};
 pub use score::TruthScore;
 pub use state::{ContactState, LinkState, StationState, TipState};
 
