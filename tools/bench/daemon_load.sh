@@ -5,14 +5,18 @@
 # arrival to the state written to each client's socket; drops), its peak resident memory, and
 # how many states each client received.
 #
-# Usage: [WAIT=park|spin] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
-# WAIT sets the daemon's pipeline.wait (default park).
+# Usage: [WAIT=park|spin] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+# WAIT sets the daemon's pipeline.wait (default park). RT runs the daemon under SCHED_FIFO at
+# that priority (`chrt -f`, which needs root or CAP_SYS_NICE), as the service unit's
+# CPUSchedulingPolicy=fifo would; the clients stay at normal priority.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 clients=${1:-16}
 seconds=${2:-20}
 rec=${3:-recordings/stereo-multi.mcap}
 wait_mode=${WAIT:-park}
+rt=()
+if [[ -n ${RT:-} ]]; then rt=(chrt -f "$RT"); fi
 bin=target/release/inflink
 cargo build --release --quiet
 dir=$(mktemp -d)
@@ -28,7 +32,7 @@ path = "$sock"
 [pipeline]
 wait = "$wait_mode"
 TOML
-"$bin" serve --config "$dir/inflink.toml" 2>"$dir/serve.log" &
+"${rt[@]}" "$bin" serve --config "$dir/inflink.toml" 2>"$dir/serve.log" &
 daemon=$!
 for _ in $(seq 100); do [[ -S $sock ]] && break; sleep 0.1; done
 for i in $(seq "$clients"); do
