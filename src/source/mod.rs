@@ -39,7 +39,8 @@ pub struct FrameSlot {
     /// Ground truth for this frame, when the source has it (recordings with truth).
     pub truth: Option<Box<Truth>>,
     len: usize,
-    data: Box<[u8]>,
+    /// The buffer; its length is the slot's capacity.
+    data: Vec<u8>,
 }
 
 impl FrameSlot {
@@ -52,7 +53,7 @@ impl FrameSlot {
             arrived: Instant::now(),
             truth: None,
             len: 0,
-            data: vec![0; capacity].into_boxed_slice(),
+            data: vec![0; capacity],
         }
     }
 
@@ -80,6 +81,30 @@ impl FrameSlot {
         }
         self.data[..bytes.len()].copy_from_slice(bytes);
         self.len = bytes.len();
+        Ok(())
+    }
+
+    /// Takes `bytes` as the frame without copying it: the slot's buffer and `bytes` change
+    /// places, so `bytes` comes back holding the slot's old buffer, for the caller to reuse.
+    /// A source that reads each frame into a buffer of its own (the replay's reader thread)
+    /// saves a copy of every frame this way. The slot's capacity becomes that of the buffer
+    /// taken in (its spare room is zeroed once, here).
+    ///
+    /// # Errors
+    /// [`SourceError::Oversized`] (the slot holds nothing, `bytes` is untouched) when the
+    /// frame is larger than the slot's capacity, as [`FrameSlot::fill`].
+    pub fn swap_in(&mut self, bytes: &mut Vec<u8>) -> Result<(), SourceError> {
+        if bytes.len() > self.data.len() {
+            self.len = 0;
+            return Err(SourceError::Oversized {
+                got: bytes.len(),
+                capacity: self.data.len(),
+            });
+        }
+        let len = bytes.len();
+        bytes.resize(bytes.capacity(), 0);
+        std::mem::swap(&mut self.data, bytes);
+        self.len = len;
         Ok(())
     }
 
@@ -235,3 +260,42 @@ pub fn host_now_ns() -> u64 {
 /// Default frame deadline of live sources: a camera that sends nothing for this long is
 /// reported as stalled.
 pub const DEFAULT_FRAME_TIMEOUT: Duration = Duration::from_secs(1);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_swapped_in_is_the_slots_frame_and_the_old_buffer_comes_back() {
+        let mut slot = FrameSlot::new(8);
+        slot.fill(&[9; 8]).unwrap();
+        let old = slot.bytes().as_ptr();
+        let mut frame = vec![1, 2, 3, 4, 5];
+        let new = frame.as_ptr();
+        slot.swap_in(&mut frame).unwrap();
+        assert_eq!(slot.bytes(), [1, 2, 3, 4, 5]);
+        assert_eq!(
+            slot.bytes().as_ptr(),
+            new,
+            "the frame was copied, not taken"
+        );
+        assert_eq!((frame.as_ptr(), frame.len()), (old, 8));
+        // The slot holds what its new buffer holds: a longer frame than that is refused, and
+        // the frame offered stays with the caller.
+        let cap = slot.capacity();
+        assert!(cap >= 5);
+        let mut big = vec![0; cap + 1];
+        assert!(matches!(
+            slot.swap_in(&mut big),
+            Err(SourceError::Oversized { got, capacity }) if got == cap + 1 && capacity == cap
+        ));
+        assert_eq!((big.len(), slot.bytes().len()), (cap + 1, 0));
+        // A buffer with room to spare brings its room along.
+        let mut roomy = Vec::with_capacity(64);
+        roomy.extend_from_slice(&[7; 3]);
+        slot.swap_in(&mut roomy).unwrap();
+        assert_eq!((slot.bytes(), slot.capacity()), (&[7u8; 3][..], 64));
+        slot.fill(&[6; 60]).unwrap();
+        assert_eq!(slot.bytes(), [6; 60]);
+    }
+}

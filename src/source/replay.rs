@@ -316,8 +316,10 @@ impl Source for ReplaySource {
         slot.device_ns = f.device_ns;
         slot.host_ns = f.host_ns;
         slot.truth = truth;
-        let filled = slot.fill(&f.bytes);
-        let _ = self.recycle.try_send(f.bytes);
+        let mut bytes = f.bytes;
+        let filled = slot.swap_in(&mut bytes);
+        // The slot's old buffer (or, refused, the frame's own) goes back to the reader.
+        let _ = self.recycle.try_send(bytes);
         filled?;
         Ok(Next::Frame)
     }
