@@ -458,33 +458,41 @@ impl<R: Read> RecordingReader<R> {
         // queue is empty): its buffer takes the next one. A fresh buffer per chunk cost a
         // page-faulting allocation and a memset of megabytes each time.
         let mut content = std::mem::take(&mut self.content);
-        let decode_error = self.decompress_whole(&header.compression, data, size, &mut content);
-        self.chunk = (content.as_ptr() as usize, content.len());
-        self.check_chunk(start, &content, decode_error, &header, corrupt);
+        let (n, decode_error) =
+            self.decompress_whole(&header.compression, data, size, &mut content);
+        self.chunk = (content.as_ptr() as usize, n);
+        self.check_chunk(start, &content[..n], decode_error, &header, corrupt);
         self.chunk = (0, 0);
         self.content = content;
         Ok(())
     }
 
-    /// Decompresses a chunk that should decode whole into `content`: zstd in one call with the
-    /// reader's one context, and LZ4 frames read exactly, straight into a buffer of the size
-    /// the header gives (up to [`BULK_LIMIT`]: a damaged header must not make it reserve a
-    /// gigabyte); anything else, or data that does not decode to that size in one go, the
-    /// streaming way (which keeps what decodes before damage).
+    /// Decompresses a chunk that should decode whole into the start of `content`: zstd in one
+    /// call with the reader's one context, and LZ4 frames read exactly, straight into a
+    /// buffer of the size the header gives (up to [`BULK_LIMIT`]: a damaged header must not
+    /// make it reserve a gigabyte); anything else, or data that does not decode to that size
+    /// in one go, the streaming way (which keeps what decodes before damage). Returns the
+    /// length decoded, and what went wrong.
     fn decompress_whole(
         &mut self,
         compression: &str,
         data: &[u8],
         size: usize,
         content: &mut Vec<u8>,
-    ) -> Option<String> {
+    ) -> (usize, Option<String>) {
         if compression == "lz4" && size <= BULK_LIMIT {
-            // The decoder writes only into initialised bytes: the previous chunk's are, and
-            // `resize` zeroes only what this chunk needs beyond them.
-            content.resize(size, 0);
+            // The decoder writes only into initialised bytes. The buffer keeps the length of
+            // the largest chunk met, so that only growth is zeroed: cut to each chunk's size,
+            // chunks of alternating sizes (as a short recording replayed in a loop) zeroed
+            // the difference every time, megabytes a pass.
+            if content.len() < size {
+                content.resize(size, 0);
+            }
             let mut frame = lz4_flex::frame::FrameDecoder::new(data);
-            if frame.read_exact(content).is_ok() && matches!(frame.read(&mut [0u8]), Ok(0)) {
-                return None;
+            if frame.read_exact(&mut content[..size]).is_ok()
+                && matches!(frame.read(&mut [0u8]), Ok(0))
+            {
+                return (size, None);
             }
         }
         content.clear();
@@ -496,13 +504,13 @@ impl<R: Read> RecordingReader<R> {
             if let Some(z) = &mut self.zstd
                 && z.decompress_to_buffer(data, content).is_ok()
             {
-                return None;
+                return (content.len(), None);
             }
             content.clear();
         }
         let (decoded, error) = decompress(compression, data, size);
         *content = decoded;
-        error
+        (content.len(), error)
     }
 
     /// Checks a decompressed complete chunk and queues its records, or reports it corrupt.
