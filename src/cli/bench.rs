@@ -87,8 +87,8 @@ struct BenchReport {
     peak_rss_mb: f64,
 }
 
-/// The plot's resolution in nines (50 points from the median to p99.9) and how far into the
-/// tail it goes (p99.99, where the samples reach).
+/// The plot's resolution in nines (a point every 0.02: 150 from the smallest sample to
+/// p99.9) and how far into the tail it may go (p99.99, where the samples reach that far).
 const PLOT_STEP: f64 = 0.02;
 const PLOT_NINES: f64 = 4.0;
 

@@ -311,10 +311,11 @@ const LATENCY_COLORS: [[u8; 3]; 8] = [
 /// [`inflink::pipeline::Latency::by_percentile`]), latency on a logarithmic axis: a stage's
 /// body and its tail, and stages of microseconds and milliseconds, in one picture.
 pub fn latency_by_percentile(title: String, curves: &[(&str, PercentileCurve)]) -> Plot {
+    // Colours by position, so that each stage keeps its colour when another has no samples.
     let series: Vec<Series> = curves
         .iter()
-        .filter(|(_, c)| !c.is_empty())
         .enumerate()
+        .filter(|(_, (_, c))| !c.is_empty())
         .map(|(k, (name, c))| Series {
             label: (*name).into(),
             color: LATENCY_COLORS[k % LATENCY_COLORS.len()],
