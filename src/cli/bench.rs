@@ -5,7 +5,7 @@ use super::run::pipeline_for;
 use anyhow::Context;
 use clap::Args;
 use inflink::daemon::{Engine, EngineOptions, Notifier, Server, ServerOptions, socket};
-use inflink::pipeline::{LatencyReport, PercentileCurve, Stage};
+use inflink::pipeline::{Latency, LatencyReport, PercentileCurve, Stage, StageLatency};
 use inflink::source::{FrameSlot, Next, Source, SourceError, SourceInfo};
 use inflink::source::{ReplayOptions, ReplaySource};
 use serde::Serialize;
@@ -217,25 +217,13 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         .map(|p| p.latency().report())
         .unwrap_or_default();
     latency_us.push("end_to_end", e2e.percentiles());
-    if let (Some(path), Some(p)) = (&a.plot, &pipeline) {
-        let stages = p.latency();
-        let mut curves: Vec<(&str, PercentileCurve)> = Stage::ALL
-            .iter()
-            .map(|&s| (s.name(), stages.get(s).by_percentile(PLOT_STEP, PLOT_NINES)))
-            .collect();
-        curves.push(("end to end", e2e.by_percentile(PLOT_STEP, PLOT_NINES)));
-        let name = input
-            .file_name()
-            .unwrap_or(input.as_os_str())
-            .to_string_lossy();
-        let mode = if a.realtime { "real time" } else { "lossless" };
-        let title = format!(
-            "inflink bench: latency by percentile ({name}, {mode}, {} clients)",
-            a.clients
-        );
-        let c = latency_by_percentile(title, &curves).render(900, 560);
-        super::write_png(path, c.width as u32, c.height as u32, true, &c.rgb, a.force)?;
-    }
+    let plotted = match (&a.plot, &pipeline) {
+        (Some(path), Some(p)) => {
+            write_plot(path, &a, &input, p.latency(), &e2e)?;
+            Some(path)
+        }
+        _ => None,
+    };
     let states = a.frames.min(c.processed.load(Relaxed));
     let r = BenchReport {
         input: input.display().to_string(),
@@ -287,8 +275,34 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         );
     }
     outln!("  peak resident memory {:.1} MiB", r.peak_rss_mb);
-    if let Some(path) = &a.plot {
+    if let Some(path) = plotted {
         outln!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// `--plot`: every stage's latency and end to end against percentile, as a PNG at `path`.
+fn write_plot(
+    path: &Path,
+    a: &BenchArgs,
+    input: &Path,
+    stages: &StageLatency,
+    e2e: &Latency,
+) -> anyhow::Result<()> {
+    let mut curves: Vec<(&str, PercentileCurve)> = Stage::ALL
+        .iter()
+        .map(|&s| (s.name(), stages.get(s).by_percentile(PLOT_STEP, PLOT_NINES)))
+        .collect();
+    curves.push(("end to end", e2e.by_percentile(PLOT_STEP, PLOT_NINES)));
+    let name = input
+        .file_name()
+        .unwrap_or(input.as_os_str())
+        .to_string_lossy();
+    let mode = if a.realtime { "real time" } else { "lossless" };
+    let title = format!(
+        "inflink bench: latency by percentile ({name}, {mode}, {} clients)",
+        a.clients
+    );
+    let c = latency_by_percentile(title, &curves).render(900, 560);
+    super::write_png(path, c.width as u32, c.height as u32, true, &c.rgb, a.force)
 }

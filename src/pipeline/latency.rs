@@ -40,6 +40,11 @@ pub struct Percentiles {
     pub mean: f64,
 }
 
+/// Latency against percentile, as HdrHistogram's plots draw it: `(nines, microseconds)` with
+/// `nines = -log10(1 - q)` for quantile `q` (0 the smallest sample, 1 the 90th percentile, 2
+/// the 99th, 3 the 99.9th), so that the tail gets as much room as the body.
+pub type PercentileCurve = Vec<(f64, f64)>;
+
 impl Latency {
     /// Records one latency.
     pub fn record(&mut self, d: Duration) {
@@ -68,7 +73,6 @@ impl Latency {
         if self.h.is_empty() {
             return Percentiles::default();
         }
-        let us = |ns: u64| ns as f64 / 1000.0;
         Percentiles {
             count: self.h.len(),
             p50: us(self.h.value_at_quantile(0.5)),
@@ -79,14 +83,7 @@ impl Latency {
             mean: self.h.mean() / 1000.0,
         }
     }
-}
 
-/// Latency against percentile, as HdrHistogram's plots draw it: `(nines, microseconds)` with
-/// `nines = -log10(1 - q)` for quantile `q` (0 the smallest sample, 1 the 90th percentile, 2
-/// the 99th, 3 the 99.9th), so that the tail gets as much room as the body.
-pub type PercentileCurve = Vec<(f64, f64)>;
-
-impl Latency {
     /// The latency at every `step` nines from the smallest sample up to the quantile that the
     /// samples still resolve (`log10(count)` nines, at most `max_nines`), then the largest
     /// sample at that last position; empty without samples.
@@ -95,7 +92,6 @@ impl Latency {
         if n == 0 || step <= 0.0 {
             return Vec::new();
         }
-        let us = |ns: u64| ns as f64 / 1000.0;
         let top = (n as f64).log10().min(max_nines);
         let mut curve: PercentileCurve = (0..)
             .map(|k| f64::from(k) * step)
@@ -105,6 +101,11 @@ impl Latency {
         curve.push((top, us(self.h.max())));
         curve
     }
+}
+
+/// Nanoseconds as microseconds.
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
 }
 
 /// The stages of the pipeline, in order.
