@@ -66,8 +66,10 @@ fn otsu_matches_opencv_and_scikit_image() {
     assert!(checked >= 6);
 }
 
+/// The issue asks for one gray level; the same `f32` arithmetic in the same order gives
+/// OpenCV's bits, so any difference at all means the arithmetic drifted.
 #[test]
-fn clahe_matches_opencv_within_one_gray_level() {
+fn clahe_matches_opencv_pixel_for_pixel() {
     let spec = json("gray.json");
     let mut checked = 0;
     for im in spec["images"].as_array().unwrap() {
@@ -87,7 +89,7 @@ fn clahe_matches_opencv_within_one_gray_level() {
                 .unwrap();
             let differing = got.iter().zip(&want).filter(|(a, b)| a != b).count();
             assert!(
-                worst <= 1,
+                worst == 0,
                 "{file}: worst difference {worst}, {differing} pixels differ"
             );
             checked += 1;

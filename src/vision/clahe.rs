@@ -19,8 +19,9 @@ pub struct Clahe {
     segments: Vec<(usize, usize, u32, u32)>,
     xa: Vec<f32>,
     xa1: Vec<f32>,
-    /// One row's entries of the four tiles' tables around each pixel.
-    gathered: [Vec<u8>; 4],
+    /// Per column segment of the current band of rows, its four tiles' table entries for
+    /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
+    quads: Vec<u32>,
     hist: Vec<u32>,
 }
 
@@ -44,7 +45,7 @@ impl Clahe {
             segments: Vec::new(),
             xa: Vec::new(),
             xa1: Vec::new(),
-            gathered: Default::default(),
+            quads: Vec::new(),
             hist: Vec::new(),
         }
     }
@@ -129,10 +130,18 @@ impl Clahe {
                     }
                 }
                 let lut = &mut self.luts[(j * tx + i) * 256..(j * tx + i + 1) * 256];
+                // The running sum first, then its scaling in a loop without a dependency from
+                // level to level, which the compiler turns into vector arithmetic.
+                let mut cumulative = [0f32; 256];
                 let mut sum = 0i64;
-                for (l, &h) in lut.iter_mut().zip(&hist) {
+                for (c, &h) in cumulative.iter_mut().zip(&hist) {
                     sum += h;
-                    *l = saturate_u8(round_even(sum as f32 * lut_scale));
+                    // Exact: the sum is at most the tile's area.
+                    *c = sum as f32;
+                }
+                for (l, &c) in lut.iter_mut().zip(&cumulative) {
+                    // `c * lut_scale` lies in [0, 255] (to rounding): no saturation below zero.
+                    *l = round_half_even(c * lut_scale).min(255) as u8;
                 }
             }
         }
@@ -155,10 +164,8 @@ impl Clahe {
                 _ => self.segments.push((x, x + 1, tx1, tx2)),
             }
         }
-        for g in &mut self.gathered {
-            g.clear();
-            g.resize(width, 0);
-        }
+        self.quads.resize(self.segments.len() * 256, 0);
+        let mut band = None;
         for y in 0..height {
             let tyf = y as f32 * inv_th - 0.5;
             let ty1f = tyf.floor();
@@ -166,73 +173,123 @@ impl Clahe {
             let ya1 = 1.0 - ya;
             let ty1 = (ty1f as isize).max(0) as usize;
             let ty2 = ((ty1f as isize + 1) as usize).min(ty - 1);
-            let lut = |ty: usize, t: u32| -> &[u8; 256] {
-                let k = (ty * tx + t as usize) * 256;
-                self.luts[k..k + 256].try_into().expect("256 entries")
-            };
+            if band != Some((ty1, ty2)) {
+                // A new band of rows: each column segment's four tables, interleaved into one
+                // word per level, so that a pixel takes one table read instead of four.
+                band = Some((ty1, ty2));
+                let lut = |ty: usize, t: u32| -> &[u8; 256] {
+                    let k = (ty * tx + t as usize) * 256;
+                    self.luts[k..k + 256].try_into().expect("256 entries")
+                };
+                for (&(_, _, t1, t2), quad) in
+                    self.segments.iter().zip(self.quads.chunks_exact_mut(256))
+                {
+                    let (p, q, r, s) = (lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2));
+                    for (v, o) in quad.iter_mut().enumerate() {
+                        *o = u32::from_le_bytes([p[v], q[v], r[v], s[v]]);
+                    }
+                }
+            }
             let (srow, drow) = (
                 &src[y * width..(y + 1) * width],
                 &mut dst[y * width..(y + 1) * width],
             );
-            for &(a, b, t1, t2) in &self.segments {
-                // Within a segment the four tiles are fixed: four 256-entry tables indexed by
-                // a byte need no bounds checks.
-                let (p, q, r, s) = (lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2));
-                // Table reads here, one row's blending after in a loop the compiler turns
-                // into vector arithmetic.
-                let src = &srow[a..b];
-                let [g0, g1, g2, g3] = &mut self.gathered;
-                let n = src.len();
-                let (g0, g1, g2, g3) = (
-                    &mut g0[a..a + n],
-                    &mut g1[a..a + n],
-                    &mut g2[a..a + n],
-                    &mut g3[a..a + n],
+            for (&(a, b, _, _), quad) in self.segments.iter().zip(self.quads.chunks_exact(256)) {
+                let quad: &[u32; 256] = quad.try_into().expect("256 entries");
+                blend(
+                    &mut drow[a..b],
+                    &srow[a..b],
+                    quad,
+                    &self.xa[a..b],
+                    &self.xa1[a..b],
+                    ya,
+                    ya1,
                 );
-                for k in 0..n {
-                    let v = usize::from(src[k]);
-                    (g0[k], g1[k], g2[k], g3[k]) = (p[v], q[v], r[v], s[v]);
-                }
-            }
-            let [g0, g1, g2, g3] = &self.gathered;
-            // Equal lengths, stated, so the loop runs without bounds checks.
-            let n = drow.len();
-            let (g0, g1, g2, g3) = (&g0[..n], &g1[..n], &g2[..n], &g3[..n]);
-            let (wa, wa1) = (&self.xa[..n], &self.xa1[..n]);
-            for (k, d) in drow.iter_mut().enumerate() {
-                let (a, b, c, e) = (
-                    f32::from(g0[k]),
-                    f32::from(g1[k]),
-                    f32::from(g2[k]),
-                    f32::from(g3[k]),
-                );
-                let (xa, xa1) = (wa[k], wa1[k]);
-                let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
-                // A blend of table entries lies in [0, 255]: adding 2^23 rounds it (ties to
-                // even) into the mantissa, which then is the integer itself.
-                *d = ((res + ROUNDER).to_bits() - ROUNDER.to_bits()) as u8;
             }
         }
     }
 }
 
-/// Adding and subtracting 2^23 rounds an `f32` in `[0, 2^22)` to an integer, ties to even.
-const ROUNDER: f32 = 8_388_608.0;
+/// Blends one row segment: each pixel's four tiles' entries for its level, read from `quad` in
+/// one load, weighted by its column's `xa` and the row's `ya` exactly as OpenCV's
+/// `CLAHE_Interpolation_Body` does in `f32`.
+///
+/// The blend runs eight pixels at a time where the CPU has AVX2 and four at a time (SSE2)
+/// elsewhere; it is the same arithmetic (no fused multiply-add), so the result is the same bits.
+fn blend(
+    dst: &mut [u8],
+    src: &[u8],
+    quad: &[u32; 256],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has AVX2, checked on the line above.
+        unsafe {
+            return blend_avx2(dst, src, quad, xa, xa1, ya, ya1);
+        }
+    }
+    blend_body(dst, src, quad, xa, xa1, ya, ya1)
+}
 
-/// Rounds half to even like `f32::round_ties_even`, for `0 <= v < 2^22`, without the libm call:
-/// adding 2^23 leaves no fraction bits, so the FPU's default rounding (to nearest, ties to even)
-/// does the work.
-#[inline]
-fn round_even(v: f32) -> f32 {
-    if (0.0..4_194_304.0).contains(&v) {
-        (v + ROUNDER) - ROUNDER
-    } else {
-        v.round_ties_even()
+/// [`blend_body`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn blend_avx2(
+    dst: &mut [u8],
+    src: &[u8],
+    quad: &[u32; 256],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    blend_body(dst, src, quad, xa, xa1, ya, ya1)
+}
+
+/// The blend itself, inlined into each of [`blend`]'s instruction-set variants.
+#[inline(always)]
+fn blend_body(
+    dst: &mut [u8],
+    src: &[u8],
+    quad: &[u32; 256],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    // Equal lengths, stated, so the loop runs without bounds checks and the compiler turns it
+    // into vector arithmetic.
+    let n = dst.len();
+    let (g, wa, wa1) = (&src[..n], &xa[..n], &xa1[..n]);
+    for (k, d) in dst.iter_mut().enumerate() {
+        let w = quad[usize::from(g[k])];
+        let (a, b, c, e) = (
+            (w & 0xff) as f32,
+            ((w >> 8) & 0xff) as f32,
+            ((w >> 16) & 0xff) as f32,
+            (w >> 24) as f32,
+        );
+        let (xa, xa1) = (wa[k], wa1[k]);
+        let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
+        // A blend of table entries lies in [0, 255]: no saturation needed.
+        *d = round_half_even(res) as u8;
     }
 }
 
-fn saturate_u8(v: f32) -> u8 {
-    v.clamp(0.0, 255.0) as u8
+/// 2^23: an `f32` this large has no fraction bits.
+const ROUNDER: f32 = 8_388_608.0;
+
+/// Rounds `v`, which lies in `[0, 2^22)`, to the nearest integer, ties to even (as OpenCV's
+/// `saturate_cast` does), without the libm call: adding 2^23 leaves no fraction bits, so the
+/// FPU's default rounding does the work and leaves the integer in the mantissa.
+#[inline(always)]
+fn round_half_even(v: f32) -> u32 {
+    (v + ROUNDER).to_bits() - ROUNDER.to_bits()
 }
 
 /// Pads `src` on the right and bottom to `pw x ph` by mirroring without repeating the edge
@@ -278,10 +335,34 @@ mod tests {
     fn fast_rounding_is_ties_to_even() {
         for k in 0..100_000u32 {
             let v = k as f32 * 0.0625 / 3.0;
-            assert_eq!(round_even(v), v.round_ties_even(), "{v}");
+            assert_eq!(round_half_even(v), v.round_ties_even() as u32, "{v}");
         }
-        for v in [0.5f32, 1.5, 2.5, 254.5, 255.5, -1.0, 1e7] {
-            assert_eq!(round_even(v), v.round_ties_even(), "{v}");
+        for v in [0.0f32, 0.5, 1.5, 2.5, 254.5, 255.5, 4_194_303.5] {
+            assert_eq!(round_half_even(v), v.round_ties_even() as u32, "{v}");
+        }
+    }
+
+    #[test]
+    fn every_instruction_set_blends_to_the_same_bits() {
+        // `blend` takes the widest variant this CPU has; the portable body must agree with it
+        // bit for bit, or another machine would equalise differently.
+        let mut rng = 0x9e37_79b9_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let quad: [u32; 256] = std::array::from_fn(|_| next());
+        let n = 203;
+        let src: Vec<u8> = (0..n).map(|_| next() as u8).collect();
+        let xa: Vec<f32> = (0..n).map(|_| (next() % 1000) as f32 / 1000.0).collect();
+        let xa1: Vec<f32> = xa.iter().map(|a| 1.0 - a).collect();
+        let (mut wide, mut portable) = (vec![0u8; n], vec![0u8; n]);
+        for ya in [0.0f32, 0.25, 0.516_666_7, 1.0] {
+            blend(&mut wide, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
+            blend_body(&mut portable, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
+            assert_eq!(wide, portable, "ya {ya}");
         }
     }
 
