@@ -151,3 +151,48 @@ fn noise_specks_change_nothing_that_was_found() {
         assert_eq!(found(&clean), found(&specked), "frame {k} cap markers");
     }
 }
+
+#[test]
+fn walking_only_the_boundaries_identification_reads_finds_the_same_markers() {
+    // The pipeline walks only the boundaries `Identifier::select` flags; everything it reports
+    // must be what walking every boundary gives, on every frame and eye (including the
+    // contact recording's broken gaps and the LED recording's thousands of specks).
+    for (name, clahe) in [
+        ("stereo-multi.mcap", None),
+        ("stereo-contact.mcap", None),
+        ("stereo-led.mcap", Some(40.0)),
+    ] {
+        let (h, frames) = crate::util::stereo_frames(name);
+        let (cal, g) = (h.calibration.unwrap(), h.geometry.unwrap());
+        let (mut walked, mut skipped) = (0, 0);
+        for (k, (left, right)) in frames.iter().enumerate().step_by(3) {
+            for (e, img) in [left, right].into_iter().enumerate() {
+                let b = Binarisation { clahe_clip: clahe };
+                let mut all = EyeProcessor::new(&cal.eyes[e], &g, b).with_every_boundary();
+                let mut some = EyeProcessor::new(&cal.eyes[e], &g, b);
+                let want = all.process(img).clone();
+                assert_eq!(some.process(img), &want, "{name} frame {k} eye {e}");
+                // The edges the contact rule asks third moments of are there too.
+                for id in 0..2 * want.rings.len() {
+                    assert_eq!(
+                        some.edge_third_moments(id),
+                        all.edge_third_moments(id),
+                        "{name} frame {k} eye {e} edge {id}"
+                    );
+                }
+                let traced = some.tracer().boundaries().iter().filter(|b| b.is_traced());
+                walked += traced.count();
+                skipped += some.tracer().boundaries().len();
+            }
+        }
+        skipped -= walked;
+        assert!(walked > 0, "{name}: nothing walked");
+        if clahe.is_some() {
+            // What the selection is for: most of an LED frame's boundaries are specks.
+            assert!(
+                skipped > 2 * walked,
+                "{name}: {skipped} skipped, {walked} walked"
+            );
+        }
+    }
+}

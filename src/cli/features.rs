@@ -216,13 +216,15 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
                 eye.height
             );
         }
+        // Every boundary, so that the report counts and the overlay draws the noise too.
         let mut p = EyeProcessor::new(
             &cal,
             &geometry,
             Binarisation {
                 clahe_clip: a.clahe,
             },
-        );
+        )
+        .with_every_boundary();
         let markers = p.process(&eye.pixels).clone();
         let markers = eye.calibration.as_ref().map(|_| markers);
         let t = p.tracer();

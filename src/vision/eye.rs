@@ -26,6 +26,9 @@ pub struct EyeProcessor {
     binary: BinaryImage,
     threshold: u8,
     tracer: Tracer,
+    /// Which boundaries to trace, a flag each; all of them if `every_boundary`.
+    wanted: Vec<bool>,
+    every_boundary: bool,
     identifier: Identifier,
     model: RingModel,
 }
@@ -49,9 +52,18 @@ impl EyeProcessor {
             binary: BinaryImage::new(),
             threshold: 0,
             tracer,
+            wanted: Vec::with_capacity(boundaries),
+            every_boundary: false,
             identifier,
             model: RingModel::new(eye, g),
         }
+    }
+
+    /// Traces every boundary of each frame, not only those identification reads, so that
+    /// [`EyeProcessor::tracer`] holds them all (for drawing them); the markers are the same.
+    pub fn with_every_boundary(mut self) -> Self {
+        self.every_boundary = true;
+        self
     }
 
     /// Identifies the markers in one 8-bit image of the eye's size.
@@ -70,7 +82,16 @@ impl EyeProcessor {
         self.threshold = otsu_threshold(&histogram(src));
         self.binary
             .threshold(src, self.width, self.height, self.threshold);
-        self.tracer.trace(&self.binary);
+        if self.every_boundary {
+            self.tracer.trace(&self.binary);
+        } else {
+            // Only what identification reads: an LED-lit frame's thousand noise specks are
+            // found by the labelling but not walked.
+            self.tracer.find(&self.binary);
+            self.identifier
+                .select(&self.tracer, &self.model, &mut self.wanted);
+            self.tracer.walk(&self.binary, &self.wanted);
+        }
         self.identifier.identify(&self.tracer, &self.model)
     }
 
@@ -99,7 +120,9 @@ impl EyeProcessor {
         ))
     }
 
-    /// The tracer holding the last frame's boundaries.
+    /// The tracer holding the last frame's boundaries: all of them traced with
+    /// [`EyeProcessor::with_every_boundary`], else those identification reads
+    /// ([`crate::vision::Boundary::is_traced`]).
     pub fn tracer(&self) -> &Tracer {
         &self.tracer
     }

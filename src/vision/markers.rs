@@ -234,7 +234,40 @@ impl Identifier {
         self.edges.get(ring)?[usize::from(inner)]
     }
 
+    /// Flags the boundaries whose polygons [`Identifier::identify`] reads, among those of a
+    /// [`Tracer::find`]: every outer boundary; the holes that hold a light region of at least
+    /// [`MIN_REGION`] pixels, which the chain walks through; and the holes holding nothing
+    /// whose dark region could be a cap marker. Noise specks, which an LED-lit frame has by
+    /// the thousand, are left out, and walking only the flagged boundaries
+    /// ([`Tracer::walk`]) identifies exactly what walking them all would.
+    pub fn select(&mut self, tracer: &Tracer, model: &RingModel, wanted: &mut Vec<bool>) {
+        let boundaries = tracer.boundaries();
+        let fg = tracer.foreground().components();
+        let bg = tracer.background().components();
+        // Per hole: 0 holds nothing, 1 holds only specks, 2 holds a light region to walk into.
+        self.child_count.clear();
+        self.child_count.resize(boundaries.len(), 0);
+        for b in boundaries {
+            if let (BoundaryKind::Outer, Some(p)) = (b.kind, b.parent) {
+                let light = fg[b.component as usize - 1].area() >= MIN_REGION;
+                self.child_count[p] = self.child_count[p].max(1 + u32::from(light));
+            }
+        }
+        wanted.clear();
+        wanted.extend(boundaries.iter().zip(&self.child_count).map(|(b, &holds)| {
+            match (b.kind, holds, b.hole) {
+                (BoundaryKind::Outer, _, _) | (_, 2, _) => true,
+                (BoundaryKind::Hole, 0, Some(l)) => {
+                    marker_blob(&bg[l as usize - 1], model).is_some()
+                }
+                _ => false,
+            }
+        }));
+    }
+
     /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
+    ///
+    /// The boundaries [`Identifier::select`] flags must have been traced; the others need not.
     pub fn identify(&mut self, tracer: &Tracer, model: &RingModel) -> &EyeMarkers {
         let boundaries = tracer.boundaries();
         let fg = tracer.foreground().components();
@@ -410,16 +443,10 @@ impl Identifier {
             if b.kind != BoundaryKind::Hole || self.child_count[h] > 0 {
                 continue;
             }
-            let Some(dark) = b.hole.map(|l| &bg[l as usize - 1]) else {
+            let Some((blob, size)) = b.hole.and_then(|l| marker_blob(&bg[l as usize - 1], model))
+            else {
                 continue;
             };
-            let Some(blob) = Features::of(&dark.moments) else {
-                continue;
-            };
-            let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
-            if !big(dark) || size > 1.4 || blob.i1 > 16.0 * blob.i2.max(1e-9) {
-                continue;
-            }
             let near = model
                 .marker_px
                 .iter()
@@ -455,4 +482,20 @@ impl Identifier {
         }
         &self.out
     }
+}
+
+/// The features of a dark region that could be a cap marker, and how far its size is from the
+/// marker's (`|ln(area / predicted)|`): of about the marker's size and not elongated (a broken
+/// far ring leaves arcs). `None` for anything else.
+fn marker_blob(dark: &Component, model: &RingModel) -> Option<(Features, f64)> {
+    // Most dark regions (an LED frame's specks) fail on area alone: that test first, a little
+    // wide so that the exact one below decides at the edge, before any logarithm or angle.
+    let ratio = dark.moments.m00 / model.marker_area.max(1.0);
+    if dark.area() < MIN_REGION || !(0.24..=4.1).contains(&ratio) {
+        return None;
+    }
+    let blob = Features::of(&dark.moments)?;
+    let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
+    (dark.area() >= MIN_REGION && size <= 1.4 && blob.i1 <= 16.0 * blob.i2.max(1e-9))
+        .then_some((blob, size))
 }

@@ -51,6 +51,8 @@ pub struct Boundary {
     pub hole: Option<u32>,
     /// Index of the enclosing boundary: a hole's outer boundary, or the hole a component sits in.
     pub parent: Option<usize>,
+    /// Whether its points and moments were traced (see [`Tracer::walk`]).
+    traced: bool,
     /// Which of the tracer's point buffers holds the points.
     lane: u8,
     start: usize,
@@ -59,6 +61,12 @@ pub struct Boundary {
 }
 
 impl Boundary {
+    /// Whether the last walk traced this boundary: if not, it has no points, and its area and
+    /// moments are zero.
+    pub fn is_traced(&self) -> bool {
+        self.traced
+    }
+
     /// Area of the polygon through the boundary's pixel centres (the `m00` of
     /// [`crate::vision::Moments::of_pixel_polygon`] of its points).
     pub fn area(&self) -> f64 {
@@ -82,9 +90,17 @@ pub struct Tracer {
     boundaries: Vec<Boundary>,
     /// Where each boundary's trace starts, and the direction it comes from.
     starts: Vec<((u32, u32), u8)>,
+    /// The boundaries to walk, by index.
+    todo: Vec<usize>,
+    /// A flag per boundary, for [`Tracer::trace`]'s walk of them all.
+    wanted: Vec<bool>,
     /// Each lane's points on their way to its buffer.
     staging: Vec<(u32, u32)>,
+    /// Holes as (component, hole label), sorted by component.
     holes: Vec<(u32, u32)>,
+    sorted_holes: Vec<(u32, u32)>,
+    /// Per component, where its holes start in `holes` (a counting sort's offsets).
+    hole_count: Vec<u32>,
     hole_boundary: Vec<Option<usize>>,
     outer_of: Vec<usize>,
 }
@@ -109,7 +125,11 @@ impl Tracer {
         self.staging.resize(2 * STAGED, (0, 0));
         self.boundaries.reserve(boundaries);
         self.starts.reserve(boundaries);
+        self.todo.reserve(boundaries);
+        self.wanted.reserve(boundaries);
         self.holes.reserve(boundaries);
+        self.sorted_holes.reserve(boundaries);
+        self.hole_count.reserve(boundaries + 2);
         self.hole_boundary.reserve(boundaries + 1);
         self.outer_of.reserve(boundaries);
     }
@@ -117,6 +137,18 @@ impl Tracer {
     /// Traces every boundary of `bin`: for each foreground component in label order its
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
     pub fn trace(&mut self, bin: &BinaryImage) -> &[Boundary] {
+        self.find(bin);
+        self.wanted.clear();
+        self.wanted.resize(self.boundaries.len(), true);
+        let wanted = std::mem::take(&mut self.wanted);
+        self.walk(bin, &wanted);
+        self.wanted = wanted;
+        &self.boundaries
+    }
+
+    /// Finds the boundaries of `bin` with their nesting, as [`Tracer::trace`] lists them, from
+    /// the labellings alone: none is traced yet. [`Tracer::walk`] then traces those wanted.
+    pub fn find(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.points.iter_mut().for_each(Vec::clear);
         self.boundaries.clear();
         self.starts.clear();
@@ -125,25 +157,39 @@ impl Tracer {
         // Holes: background components clear of the border, grouped by the component around
         // them. The pixel west of a hole's first pixel is foreground (a background one would
         // belong to the hole) and is where its trace starts, with the hole behind it (east).
+        // A counting sort by component keeps each component's holes in label order, which is
+        // the raster order of their first pixels (an LED frame has a thousand holes).
         self.holes.clear();
+        self.hole_count.clear();
+        self.hole_count.resize(self.fg.components().len() + 2, 0);
         for h in self.bg.components().iter().filter(|h| !h.touches_border) {
             let (x, y) = h.first_pixel;
             let component = self.fg.label_at(x as usize - 1, y as usize);
+            self.hole_count[component as usize + 1] += 1;
             self.holes.push((component, h.label));
         }
-        self.holes.sort_unstable();
+        for k in 1..self.hole_count.len() {
+            self.hole_count[k] += self.hole_count[k - 1];
+        }
+        self.sorted_holes.clear();
+        self.sorted_holes.resize(self.holes.len(), (0, 0));
+        for &(component, hole) in &self.holes {
+            let at = &mut self.hole_count[component as usize];
+            self.sorted_holes[*at as usize] = (component, hole);
+            *at += 1;
+        }
+        std::mem::swap(&mut self.holes, &mut self.sorted_holes);
         self.hole_boundary.clear();
         self.hole_boundary
             .resize(self.bg.components().len() + 1, None);
         let mut holes = self.holes.iter().peekable();
         self.outer_of.clear();
-        // First every boundary in its order with where its trace starts; the traces come after,
-        // two at a time.
         let blank = |kind, component, hole, parent| Boundary {
             kind,
             component,
             hole,
             parent,
+            traced: false,
             lane: 0,
             start: 0,
             len: 0,
@@ -171,14 +217,6 @@ impl Tracer {
                 ));
             }
         }
-        self.staging.resize(2 * STAGED, (0, 0));
-        trace_all(
-            bin,
-            &self.starts,
-            &mut self.boundaries,
-            &mut self.points,
-            &mut self.staging,
-        );
         // A component whose first pixel has a hole to its west sits inside that hole.
         for (k, c) in self.fg.components().iter().enumerate() {
             let (x, y) = c.first_pixel;
@@ -190,6 +228,31 @@ impl Tracer {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
             }
         }
+        &self.boundaries
+    }
+
+    /// Traces the boundaries found by the last [`Tracer::find`] (on the same `bin`) whose flag
+    /// in `wanted` is set, two at a time; the others keep no points and zero moments.
+    ///
+    /// # Panics
+    /// If `wanted` does not have a flag for every boundary.
+    pub fn walk(&mut self, bin: &BinaryImage, wanted: &[bool]) -> &[Boundary] {
+        assert_eq!(wanted.len(), self.boundaries.len(), "a flag per boundary");
+        self.points.iter_mut().for_each(Vec::clear);
+        self.todo.clear();
+        self.todo.extend((0..wanted.len()).filter(|&i| wanted[i]));
+        for b in &mut self.boundaries {
+            (b.traced, b.len, b.sums) = (false, 0, PolygonSums::default());
+        }
+        self.staging.resize(2 * STAGED, (0, 0));
+        trace_all(
+            bin,
+            &self.starts,
+            &self.todo,
+            &mut self.boundaries,
+            &mut self.points,
+            &mut self.staging,
+        );
         &self.boundaries
     }
 
@@ -378,8 +441,8 @@ impl Staged<'_> {
     }
 }
 
-/// Traces the boundaries starting at `starts` (`boundaries[i]` from `starts[i]`), two at a
-/// time in two lanes, each lane appending its points to its own buffer.
+/// Traces the boundaries `todo` (`boundaries[i]` from `starts[i]`), two at a time in two
+/// lanes, each lane appending its points to its own buffer.
 ///
 /// One walk waits about 20 cycles a step on its chain of dependent loads (offset,
 /// neighbourhood, table); two independent walks interleaved in one loop overlap those waits.
@@ -388,6 +451,7 @@ impl Staged<'_> {
 fn trace_all(
     bin: &BinaryImage,
     starts: &[((u32, u32), u8)],
+    todo: &[usize],
     boundaries: &mut [Boundary],
     points: &mut [Vec<(u32, u32)>; 2],
     staging: &mut [(u32, u32)],
@@ -403,14 +467,14 @@ fn trace_all(
     // Starts the next boundary in a lane, finishing isolated pixels on the way: the boundary's
     // index and its walk, or `None` when every boundary has been started.
     let mut begin = |out: &mut Vec<(u32, u32)>, lane: u8, boundaries: &mut [Boundary]| {
-        while next < starts.len() {
-            let (start, back) = starts[next];
-            let b = &mut boundaries[next];
+        while let Some(&i) = todo.get(next) {
+            let (start, back) = starts[i];
+            let b = &mut boundaries[i];
             next += 1;
-            (b.lane, b.start, b.len) = (lane, out.len(), 1);
+            (b.traced, b.lane, b.start, b.len) = (true, lane, out.len(), 1);
             out.push(start);
             if let Some(w) = Walk::new(bin, start, usize::from(back)) {
-                return Some((next - 1, w));
+                return Some((i, w));
             }
         }
         None
