@@ -54,8 +54,12 @@ impl Clahe {
     /// If `src` is not `width * height` bytes.
     pub fn apply(&mut self, src: &[u8], width: usize, height: usize, dst: &mut Vec<u8>) {
         assert_eq!(src.len(), width * height, "image size");
-        dst.clear();
-        dst.resize(src.len(), 0);
+        // The blend writes every pixel: the buffer is only resized (and zeroed) when the image
+        // size changes, not cleared frame after frame.
+        if dst.len() != src.len() {
+            dst.clear();
+            dst.resize(src.len(), 0);
+        }
         if src.is_empty() {
             return;
         }
@@ -375,6 +379,22 @@ mod tests {
             let img: Vec<u8> = (0..w * h).map(|i| (i * 37 % 251) as u8).collect();
             c.apply(&img, w, h, &mut out);
             assert_eq!(out.len(), w * h);
+        }
+    }
+
+    #[test]
+    fn a_reused_output_buffer_gives_what_a_fresh_one_does() {
+        // The output is not cleared between frames, so every pixel must be written each time.
+        for (w, h) in [(640, 240), (203, 117), (9, 17)] {
+            let a: Vec<u8> = (0..w * h).map(|i| (i * 37 % 251) as u8).collect();
+            let b: Vec<u8> = (0..w * h).map(|i| (i * 11 % 127 + 64) as u8).collect();
+            let mut c = Clahe::new(40.0, 8, 8);
+            let mut reused = vec![0xAA; w * h];
+            c.apply(&a, w, h, &mut reused);
+            c.apply(&b, w, h, &mut reused);
+            let mut fresh = Vec::new();
+            Clahe::new(40.0, 8, 8).apply(&b, w, h, &mut fresh);
+            assert_eq!(reused, fresh, "{w}x{h}");
         }
     }
 }
