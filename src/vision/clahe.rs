@@ -234,7 +234,8 @@ fn blend(
     blend_body(dst, src, quad, xa, xa1, ya, ya1)
 }
 
-/// [`blend_body`] compiled for AVX2.
+/// [`blend_body`] compiled for AVX2. (The slices are separate arguments, not one struct's
+/// fields: only as arguments does the compiler know they do not overlap, and vectorise.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn blend_avx2(
