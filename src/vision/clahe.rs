@@ -22,6 +22,7 @@ pub struct Clahe {
     /// Per column segment of the current band of rows, its four tiles' table entries for
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
+    hist: Vec<u32>,
 }
 
 impl Clahe {
@@ -45,6 +46,7 @@ impl Clahe {
             xa: Vec::new(),
             xa1: Vec::new(),
             quads: Vec::new(),
+            hist: Vec::new(),
         }
     }
 
@@ -82,27 +84,34 @@ impl Clahe {
             0
         };
         let lut_scale = 255.0f32 / area as f32;
+        self.hist.clear();
+        self.hist.resize(tx * 2 * 256, 0);
         for j in 0..ty {
-            for i in 0..tx {
-                // Tile by tile, four pixels in a row counting into four histograms, so that
-                // runs of equal pixels do not wait on each other's increments.
-                let mut sub = [[0u32; 256]; 4];
-                for y in j * th..(j + 1) * th {
-                    let seg = &lut_src[y * lut_w + i * tw..y * lut_w + (i + 1) * tw];
-                    let mut quads = seg.chunks_exact(4);
-                    for q in &mut quads {
-                        sub[0][usize::from(q[0])] += 1;
-                        sub[1][usize::from(q[1])] += 1;
-                        sub[2][usize::from(q[2])] += 1;
-                        sub[3][usize::from(q[3])] += 1;
+            // One sweep over the band of tile row `j`, row by row, in the order the image lies
+            // in memory (tile by tile, each tile's rows far apart, made a stereo frame not yet
+            // in cache a third slower); even and odd pixels count into separate histograms, so
+            // runs of equal pixels do not wait on each other's increments (four, 32 KiB for a
+            // band, crowd the cache and were slower too).
+            self.hist.fill(0);
+            for y in j * th..(j + 1) * th {
+                let row = &lut_src[y * lut_w..y * lut_w + tx * tw];
+                for (seg, h) in row.chunks_exact(tw).zip(self.hist.chunks_exact_mut(512)) {
+                    let (even, odd) = h.split_at_mut(256);
+                    let mut pairs = seg.chunks_exact(2);
+                    for p in &mut pairs {
+                        even[usize::from(p[0])] += 1;
+                        odd[usize::from(p[1])] += 1;
                     }
-                    for &v in quads.remainder() {
-                        sub[0][usize::from(v)] += 1;
+                    for &v in pairs.remainder() {
+                        even[usize::from(v)] += 1;
                     }
                 }
+            }
+            for i in 0..tx {
+                let h = &self.hist[i * 512..(i + 1) * 512];
                 let mut hist = [0i64; 256];
                 for (k, o) in hist.iter_mut().enumerate() {
-                    *o = i64::from(sub[0][k] + sub[1][k] + sub[2][k] + sub[3][k]);
+                    *o = i64::from(h[k] + h[256 + k]);
                 }
                 if clip > 0 {
                     let mut clipped = 0;
