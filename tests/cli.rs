@@ -335,6 +335,42 @@ fn features_of_images_and_bad_inputs() {
 }
 
 #[test]
+fn features_equalises_an_led_recording_unless_told_not_to() {
+    // As the pipeline does: CLAHE at clip 40 for a recording made under LED light, so that its
+    // rings are found; `--clahe off` shows what plain Otsu makes of the same frame.
+    let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-led.mcap");
+    let eye = |args: &[&str]| {
+        let mut all = vec!["features", rec.to_str().unwrap(), "--eye", "left", "--json"];
+        all.extend_from_slice(args);
+        let (ok, out, e) = run(&all);
+        assert!(ok, "{args:?}: {e}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let visible = v["eyes"][0]["markers"]["rings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["found"] == "visible")
+            .count();
+        (v["eyes"][0]["clahe_clip"].as_f64(), visible)
+    };
+    let (auto, found_auto) = eye(&[]);
+    let (off, found_off) = eye(&["--clahe", "off"]);
+    let (set, found_set) = eye(&["--clahe", "40"]);
+    assert_eq!((auto, off, set), (Some(40.0), None, Some(40.0)));
+    assert_eq!(found_auto, found_set);
+    assert!(
+        found_auto > found_off + 3,
+        "{found_auto} rings with CLAHE, {found_off} without"
+    );
+    // A uniformly lit recording is not equalised by default.
+    let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-multi.mcap");
+    let (ok, out, e) = run(&["features", rec.to_str().unwrap(), "--json"]);
+    assert!(ok, "{e}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["eyes"][0]["clahe_clip"].is_null());
+}
+
+#[test]
 fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
     let dir = crate::util::tempdir();
     let figs = dir.path().join("figs");

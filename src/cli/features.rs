@@ -1,9 +1,11 @@
 //! `inflink features`: segment one frame and print its regions and markers.
 
 use super::draw::Canvas;
+use super::replay::parse_clahe_arg;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use inflink::camera::{Calibration, EyeCalibration};
+use inflink::estimate::dataset::{ClaheChoice, LED_CLAHE_CLIP};
 use inflink::frame::split_eyes;
 use inflink::geometry::LinkGeometry;
 use inflink::recording::{Item, RecordingReader};
@@ -40,7 +42,8 @@ enum EyeChoice {
 ///
 /// Examples:
 ///   inflink features recordings/stereo-bend.mcap --frame 15
-///   inflink features recordings/stereo-led.mcap --clahe 40 --overlay led.png
+///   inflink features recordings/stereo-led.mcap --overlay led.png
+///   inflink features recordings/stereo-led.mcap --clahe off
 ///   inflink features eye.png --eye right --method blob --json
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment, allow_negative_numbers = true)]
@@ -56,9 +59,10 @@ pub struct FeaturesArgs {
     /// Features to print.
     #[arg(long, value_enum, default_value_t = Method::Boundary)]
     method: Method,
-    /// Apply CLAHE with this clip limit before Otsu (for LED-lit frames; 40 is OpenCV's default).
-    #[arg(long)]
-    clahe: Option<f64>,
+    /// CLAHE before Otsu: auto (on, at OpenCV's default clip limit 40, for LED-lit
+    /// recordings, as the pipeline does), off, or a clip limit.
+    #[arg(long, default_value = "auto", value_parser = parse_clahe_arg)]
+    clahe: ClaheChoice,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -79,7 +83,10 @@ struct EyeImage {
     calibration: Option<EyeCalibration>,
 }
 
-fn load(a: &FeaturesArgs) -> anyhow::Result<(Vec<EyeImage>, LinkGeometry)> {
+/// The eye images to segment, the link's geometry, and whether the frames are LED-lit.
+type Loaded = (Vec<EyeImage>, LinkGeometry, bool);
+
+fn load(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
     let mut magic = [0u8; 8];
     {
         use std::io::Read;
@@ -132,10 +139,11 @@ fn load(a: &FeaturesArgs) -> anyhow::Result<(Vec<EyeImage>, LinkGeometry)> {
             calibration,
         }],
         LinkGeometry::default(),
+        false,
     ))
 }
 
-fn load_recording(a: &FeaturesArgs) -> anyhow::Result<(Vec<EyeImage>, LinkGeometry)> {
+fn load_recording(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
     let mut r = RecordingReader::open(&a.input)?;
     let h = r.header();
     let mut k = 0;
@@ -178,18 +186,14 @@ fn load_recording(a: &FeaturesArgs) -> anyhow::Result<(Vec<EyeImage>, LinkGeomet
             });
         }
     }
-    Ok((eyes, h.geometry.unwrap_or_default()))
+    let led = h.provenance.get("light").map(String::as_str) == Some("led");
+    Ok((eyes, h.geometry.unwrap_or_default(), led))
 }
 
 pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
-    if let Some(c) = a.clahe {
-        if !(c >= 0.0 && c.is_finite()) {
-            bail!(
-                "--clahe {c}: the clip limit must be a non-negative number (0 disables clipping)"
-            );
-        }
-    }
-    let (eyes, geometry) = load(&a)?;
+    let (eyes, geometry, led) = load(&a)?;
+    // As the pipeline decides it: on for an LED-lit recording unless told otherwise.
+    let clahe = a.clahe.unwrap_or(led.then_some(LED_CLAHE_CLIP));
     let mut reports = Vec::new();
     let mut panels = Vec::new();
     for eye in &eyes {
@@ -217,14 +221,8 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
             );
         }
         // Every boundary, so that the report counts and the overlay draws the noise too.
-        let mut p = EyeProcessor::new(
-            &cal,
-            &geometry,
-            Binarisation {
-                clahe_clip: a.clahe,
-            },
-        )
-        .with_every_boundary();
+        let mut p = EyeProcessor::new(&cal, &geometry, Binarisation { clahe_clip: clahe })
+            .with_every_boundary();
         let markers = p.process(&eye.pixels).clone();
         let markers = eye.calibration.as_ref().map(|_| markers);
         let t = p.tracer();
@@ -248,7 +246,7 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
             .iter()
             .map(|(name, t, light, dark, boundaries, markers)| {
                 serde_json::json!({
-                    "eye": name, "threshold": t, "clahe_clip": a.clahe,
+                    "eye": name, "threshold": t, "clahe_clip": clahe,
                     "light_regions": light, "dark_regions": dark, "boundaries": boundaries,
                     "markers": markers,
                 })
@@ -264,8 +262,7 @@ pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
         for (name, t, light, dark, boundaries, markers) in &reports {
             outln!(
                 "{name} eye: threshold {t}{}, {light} light regions, {dark} dark regions (4-connected), {boundaries} boundaries",
-                a.clahe
-                    .map_or(String::new(), |c| format!(" after CLAHE {c}"))
+                clahe.map_or(String::new(), |c| format!(" after CLAHE {c}"))
             );
             match markers {
                 Some(m) => print_markers(m, a.method)?,
