@@ -496,6 +496,5 @@ fn marker_blob(dark: &Component, model: &RingModel) -> Option<(Features, f64)> {
     }
     let blob = Features::of(&dark.moments)?;
     let size = (blob.area / model.marker_area.max(1.0)).ln().abs();
-    (dark.area() >= MIN_REGION && size <= 1.4 && blob.i1 <= 16.0 * blob.i2.max(1e-9))
-        .then_some((blob, size))
+    (size <= 1.4 && blob.i1 <= 16.0 * blob.i2.max(1e-9)).then_some((blob, size))
 }

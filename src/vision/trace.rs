@@ -92,8 +92,6 @@ pub struct Tracer {
     starts: Vec<((u32, u32), u8)>,
     /// The boundaries to walk, by index.
     todo: Vec<usize>,
-    /// A flag per boundary, for [`Tracer::trace`]'s walk of them all.
-    wanted: Vec<bool>,
     /// Each lane's points on their way to its buffer.
     staging: Vec<(u32, u32)>,
     /// Holes as (component, hole label), sorted by component.
@@ -126,7 +124,6 @@ impl Tracer {
         self.boundaries.reserve(boundaries);
         self.starts.reserve(boundaries);
         self.todo.reserve(boundaries);
-        self.wanted.reserve(boundaries);
         self.holes.reserve(boundaries);
         self.sorted_holes.reserve(boundaries);
         self.hole_count.reserve(boundaries + 2);
@@ -138,18 +135,14 @@ impl Tracer {
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
     pub fn trace(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.find(bin);
-        self.wanted.clear();
-        self.wanted.resize(self.boundaries.len(), true);
-        let wanted = std::mem::take(&mut self.wanted);
-        self.walk(bin, &wanted);
-        self.wanted = wanted;
-        &self.boundaries
+        self.todo.clear();
+        self.todo.extend(0..self.boundaries.len());
+        self.walk_todo(bin)
     }
 
     /// Finds the boundaries of `bin` with their nesting, as [`Tracer::trace`] lists them, from
     /// the labellings alone: none is traced yet. [`Tracer::walk`] then traces those wanted.
     pub fn find(&mut self, bin: &BinaryImage) -> &[Boundary] {
-        self.points.iter_mut().for_each(Vec::clear);
         self.boundaries.clear();
         self.starts.clear();
         self.fg.label_binary(bin, 1, Connectivity::Eight);
@@ -238,9 +231,14 @@ impl Tracer {
     /// If `wanted` does not have a flag for every boundary.
     pub fn walk(&mut self, bin: &BinaryImage, wanted: &[bool]) -> &[Boundary] {
         assert_eq!(wanted.len(), self.boundaries.len(), "a flag per boundary");
-        self.points.iter_mut().for_each(Vec::clear);
         self.todo.clear();
         self.todo.extend((0..wanted.len()).filter(|&i| wanted[i]));
+        self.walk_todo(bin)
+    }
+
+    /// Traces the boundaries listed in `todo`, after clearing what an earlier walk left.
+    fn walk_todo(&mut self, bin: &BinaryImage) -> &[Boundary] {
+        self.points.iter_mut().for_each(Vec::clear);
         for b in &mut self.boundaries {
             (b.traced, b.len, b.sums) = (false, 0, PolygonSums::default());
         }
