@@ -5,7 +5,7 @@ use super::replay::parse_clahe_arg;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use inflink::camera::{Calibration, EyeCalibration};
-use inflink::estimate::dataset::{ClaheChoice, LED_CLAHE_CLIP};
+use inflink::estimate::dataset::{ClaheChoice, clahe_clip};
 use inflink::frame::split_eyes;
 use inflink::geometry::LinkGeometry;
 use inflink::recording::{Item, RecordingReader};
@@ -186,14 +186,14 @@ fn load_recording(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
             });
         }
     }
-    let led = h.provenance.get("light").map(String::as_str) == Some("led");
+    let led = h.led_lit();
     Ok((eyes, h.geometry.unwrap_or_default(), led))
 }
 
 pub fn run(a: FeaturesArgs) -> anyhow::Result<()> {
     let (eyes, geometry, led) = load(&a)?;
     // As the pipeline decides it: on for an LED-lit recording unless told otherwise.
-    let clahe = a.clahe.unwrap_or(led.then_some(LED_CLAHE_CLIP));
+    let clahe = clahe_clip(a.clahe, led);
     let mut reports = Vec::new();
     let mut panels = Vec::new();
     for eye in &eyes {

@@ -126,6 +126,12 @@ fn not_a_recording(path: &Path, e: RecordingError) -> DatasetError {
 /// `None` follows the recording (CLAHE at [`LED_CLAHE_CLIP`] when its provenance says LED).
 pub type ClaheChoice = Option<Option<f64>>;
 
+/// The CLAHE clip limit (`None` for plain Otsu) that `choice` gives for frames lit as
+/// `led_lit` says ([`crate::recording::RecordingHeader::led_lit`]).
+pub fn clahe_clip(choice: ClaheChoice, led_lit: bool) -> Option<f64> {
+    choice.unwrap_or(led_lit.then_some(LED_CLAHE_CLIP))
+}
+
 impl Dataset {
     /// Reads `paths`, running every frame through vision; `progress` is called per frame.
     ///
@@ -174,10 +180,7 @@ impl Dataset {
                 return Err(mismatch("the link geometry"));
             }
             ds.files.push(path.clone());
-            let clip = clahe.unwrap_or_else(|| {
-                (h.provenance.get("light").map(String::as_str) == Some("led"))
-                    .then_some(LED_CLAHE_CLIP)
-            });
+            let clip = clahe_clip(clahe, h.led_lit());
             let mut procs: Vec<EyeProcessor> = cal
                 .eyes
                 .iter()

@@ -307,7 +307,7 @@ pub fn model_dirs() -> Vec<PathBuf> {
 /// directory of [`model_dirs`] that has it (the first directory when none has).
 pub fn default_model_path(header: &crate::recording::RecordingHeader) -> PathBuf {
     let stereo = header.device.layout.eyes() == 2;
-    let led = header.provenance.get("light").map(String::as_str) == Some("led");
+    let led = header.led_lit();
     let names: &[&str] = match (stereo, led) {
         (true, true) => &["stereo-led.json", "stereo.json"],
         (true, false) => &["stereo.json"],

@@ -17,7 +17,7 @@ pub use state::{ContactState, LinkState, StationState, TipState};
 
 use crate::camera::Calibration;
 use crate::estimate::contact::{ContactRule, ContactScratch, Rule};
-use crate::estimate::dataset::{ClaheChoice, LED_CLAHE_CLIP};
+use crate::estimate::dataset::{ClaheChoice, clahe_clip};
 use crate::estimate::model::{CameraKey, Model, ModelError};
 use crate::estimate::whole::Scratch;
 use crate::frame::{LayoutError, split_eyes};
@@ -138,10 +138,7 @@ impl Pipeline {
         }
         let key = CameraKey::new(d.layout, (d.width, d.height), &calibration, &geometry);
         model.check_camera(&key, model_path)?;
-        let clip = settings.clahe.unwrap_or_else(|| {
-            (header.provenance.get("light").map(String::as_str) == Some("led"))
-                .then_some(LED_CLAHE_CLIP)
-        });
+        let clip = clahe_clip(settings.clahe, header.led_lit());
         let procs: Vec<EyeProcessor> = calibration
             .eyes
             .iter()

@@ -154,6 +154,12 @@ impl From<std::io::Error> for RecordingError {
 }
 
 impl RecordingHeader {
+    /// Whether the frames were lit by the link's LEDs (provenance `light = led`): such frames
+    /// are equalised with CLAHE before Otsu unless told otherwise.
+    pub fn led_lit(&self) -> bool {
+        self.provenance.get("light").map(String::as_str) == Some("led")
+    }
+
     /// The metadata records that encode this header, in write order.
     fn to_metadata(&self) -> Vec<mcap::records::Metadata> {
         let d = &self.device;
