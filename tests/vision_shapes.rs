@@ -1,7 +1,7 @@
 //! Vision against analytic shapes and a naive reference, over random sizes, positions and
 //! angles (property tests).
 
-use inflink::vision::{Connectivity, Labeller, Moments};
+use inflink::vision::{BinaryImage, Connectivity, Labeller, Moments};
 use proptest::prelude::*;
 use std::f64::consts::PI;
 
@@ -114,34 +114,74 @@ proptest! {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let img: Vec<u8> = (0..w * h).map(|_| u8::from(rng.random_bool(density))).collect();
+        let bin = BinaryImage::from_mask(&img, w, h);
         for conn in [Connectivity::Four, Connectivity::Eight] {
             let mut l = Labeller::new();
             let comps = l.label(&img, w, h, 1, conn).to_vec();
             let mut labels = Vec::new();
             l.write_label_image(&mut labels);
-            // Reference: flood fill from each unvisited pixel in raster order.
-            let mut seen = vec![0u32; w * h];
-            let mut next = 0u32;
-            for start in 0..w * h {
-                if img[start] != 1 || seen[start] != 0 { continue; }
-                next += 1;
-                let mut stack = vec![start];
-                seen[start] = next;
-                while let Some(i) = stack.pop() {
-                    let (x, y) = ((i % w) as isize, (i / w) as isize);
-                    for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)] {
-                        if conn == Connectivity::Four && dx != 0 && dy != 0 { continue; }
-                        let (nx, ny) = (x + dx, y + dy);
-                        if nx < 0 || ny < 0 || nx >= w as isize || ny >= h as isize { continue; }
-                        let j = ny as usize * w + nx as usize;
-                        if img[j] == 1 && seen[j] == 0 { seen[j] = next; stack.push(j); }
-                    }
-                }
-            }
-            prop_assert_eq!(comps.len() as u32, next);
+            let (count, seen) = flood_fill(&img, w, h, 1, conn);
+            prop_assert_eq!(comps.len() as u32, count);
             prop_assert_eq!(&labels, &seen);
+            // The complement from the gaps between the foreground's runs, as the tracer labels
+            // it, under either connectivity of its own.
+            for gap_conn in [Connectivity::Four, Connectivity::Eight] {
+                let mut fg = Labeller::new();
+                fg.label_binary(&bin, 1, conn);
+                let mut bg = Labeller::new();
+                let gaps = bg.label_gaps(&fg, gap_conn).to_vec();
+                let mut labels = Vec::new();
+                bg.write_label_image(&mut labels);
+                let (count, seen) = flood_fill(&img, w, h, 0, gap_conn);
+                prop_assert_eq!(gaps.len() as u32, count);
+                prop_assert_eq!(&labels, &seen);
+                let plain = Labeller::new().label(&img, w, h, 0, gap_conn).to_vec();
+                prop_assert_eq!(gaps, plain);
+            }
         }
     }
+}
+
+/// Labels of the pixels equal to `value` by flood fill from each unvisited one in raster order
+/// (0 elsewhere), and how many components there are.
+fn flood_fill(img: &[u8], w: usize, h: usize, value: u8, conn: Connectivity) -> (u32, Vec<u32>) {
+    let mut seen = vec![0u32; w * h];
+    let mut next = 0u32;
+    for start in 0..w * h {
+        if img[start] != value || seen[start] != 0 {
+            continue;
+        }
+        next += 1;
+        let mut stack = vec![start];
+        seen[start] = next;
+        while let Some(i) = stack.pop() {
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            for (dx, dy) in [
+                (-1, 0),
+                (1, 0),
+                (0, -1),
+                (0, 1),
+                (-1, -1),
+                (1, -1),
+                (-1, 1),
+                (1, 1),
+            ] {
+                if conn == Connectivity::Four && dx != 0 && dy != 0 {
+                    continue;
+                }
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w as isize || ny >= h as isize {
+                    continue;
+                }
+                let j = ny as usize * w + nx as usize;
+                if img[j] == value && seen[j] == 0 {
+                    seen[j] = next;
+                    stack.push(j);
+                }
+            }
+        }
+    }
+    (next, seen)
 }
 
 #[test]

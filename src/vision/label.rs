@@ -45,7 +45,8 @@ impl Component {
     }
 }
 
-/// Running sums of one provisional label's runs.
+/// Running sums of one provisional label's runs. (Its top row is its first pixel's: runs come
+/// in raster order.)
 #[derive(Debug, Clone, Copy, Default)]
 struct Acc {
     n: u64,
@@ -55,32 +56,46 @@ struct Acc {
     sxy: u64,
     syy: u64,
     x0: u32,
-    y0: u32,
     x1: u32,
     y1: u32,
     first: (u32, u32),
     border: bool,
 }
 
+/// The number of pixels of the run `[x0, x1]` of row `y`, and their sums of `x` and `x^2`,
+/// with `sums[k] = (sum of i, sum of i^2)` over `i < k`.
+#[inline(always)]
+fn run_sums(x0: u32, x1: u32, sums: &[(u64, u64)]) -> (u64, u64, u64) {
+    let (a, b) = (sums[x0 as usize], sums[x1 as usize + 1]);
+    (u64::from(x1 - x0 + 1), b.0 - a.0, b.1 - a.1)
+}
+
 impl Acc {
-    fn new(x0: u32, y: u32) -> Self {
+    /// A label's sums from its first run, `[x0, x1]` of row `y`.
+    #[inline(always)]
+    fn of_run(x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) -> Self {
+        let (n, sx, sxx) = run_sums(x0, x1, sums);
+        let yu = u64::from(y);
         Self {
+            n,
+            sx,
+            sy: n * yu,
+            sxx,
+            sxy: yu * sx,
+            syy: n * yu * yu,
             x0,
-            y0: y,
-            x1: x0,
+            x1,
             y1: y,
             first: (x0, y),
-            ..Self::default()
+            border,
         }
     }
 
-    /// Adds the run `[x0, x1]` of row `y`, with `sums[k] = (sum of i, sum of i^2)` over
-    /// `i < k`.
-    #[inline]
+    /// Adds the run `[x0, x1]` of row `y`, at or below every row added before.
+    #[inline(always)]
     fn add_run(&mut self, x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) {
-        let (n, yu) = (u64::from(x1 - x0 + 1), u64::from(y));
-        let (a, b) = (sums[x0 as usize], sums[x1 as usize + 1]);
-        let (sx, sxx) = (b.0 - a.0, b.1 - a.1);
+        let (n, sx, sxx) = run_sums(x0, x1, sums);
+        let yu = u64::from(y);
         self.n += n;
         self.sx += sx;
         self.sy += n * yu;
@@ -89,7 +104,7 @@ impl Acc {
         self.syy += n * yu * yu;
         self.x0 = self.x0.min(x0);
         self.x1 = self.x1.max(x1);
-        self.y1 = self.y1.max(y);
+        self.y1 = y;
         self.border |= border;
     }
 
@@ -103,7 +118,6 @@ impl Acc {
         self.syy += o.syy;
         self.x0 = self.x0.min(o.x0);
         self.x1 = self.x1.max(o.x1);
-        self.y0 = self.y0.min(o.y0);
         self.y1 = self.y1.max(o.y1);
         self.border |= o.border;
     }
@@ -185,7 +199,12 @@ impl Labeller {
                 }
             }
         }
-        self.label_rows(|y| &bits[y * n..(y + 1) * n], false, width, height, conn);
+        let rows = BitRows {
+            row: |y| &bits[y * n..(y + 1) * n],
+            invert: false,
+            width,
+        };
+        self.label_rows(&rows, width, height, conn);
         self.scratch = bits;
         &self.components
     }
@@ -198,19 +217,30 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         let (w, h) = (image.width(), image.height());
-        self.label_rows(|y| image.row_bits(y), value == 0, w, h, conn);
+        let bits = BitRows {
+            row: |y| image.row_bits(y),
+            invert: value == 0,
+            width: w,
+        };
+        self.label_rows(&bits, w, h, conn);
         &self.components
     }
 
-    /// Labels the set bits of the rows (or the clear ones, when `invert`).
-    fn label_rows<'a>(
-        &mut self,
-        row: impl Fn(usize) -> &'a [u64],
-        invert: bool,
-        width: usize,
-        height: usize,
-        conn: Connectivity,
-    ) {
+    /// Labels the complement of what `fg` labelled last: its runs are the gaps between
+    /// `fg`'s runs, row by row, so no pixel is read again (the second polarity of a binary
+    /// image costs only its union-find).
+    pub fn label_gaps(&mut self, fg: &Labeller, conn: Connectivity) -> &[Component] {
+        let gaps = Gaps {
+            runs: &fg.runs,
+            row_start: &fg.row_start,
+            width: fg.width as u32,
+        };
+        self.label_rows(&gaps, fg.width, fg.height, conn);
+        &self.components
+    }
+
+    /// Labels the runs `src` gives, row by row.
+    fn label_rows(&mut self, src: &impl RowRuns, width: usize, height: usize, conn: Connectivity) {
         self.width = width;
         self.height = height;
         if self.sums.len() != width + 1 {
@@ -237,13 +267,12 @@ impl Labeller {
         let last_y = (height as u32).wrapping_sub(1);
         let mut above = 0..0;
         for y in 0..height {
-            let row = row(y);
             let yu = y as u32;
             let edge_row = yu == 0 || yu == last_y;
             let here = runs.len();
             row_start.push(here as u32);
             let mut j = above.start;
-            for_each_run(row, invert, width, |x0, x1| {
+            src.for_each_run(y, |x0, x1| {
                 // Runs above that touch [x0 - reach, x1 + reach].
                 while j < above.end && runs[j].x1 + reach < x0 {
                     j += 1;
@@ -259,13 +288,14 @@ impl Labeller {
                     };
                     k += 1;
                 }
+                let border = edge_row || x0 == 0 || x1 == last_x;
                 if label == u32::MAX {
                     label = parent.len() as u32;
                     parent.push(label);
-                    acc.push(Acc::new(x0, yu));
+                    acc.push(Acc::of_run(x0, x1, yu, sums, border));
+                } else {
+                    acc[label as usize].add_run(x0, x1, yu, sums, border);
                 }
-                let border = edge_row || x0 == 0 || x1 == last_x;
-                acc[label as usize].add_run(x0, x1, yu, sums, border);
                 runs.push(Run { x0, x1, label });
             });
             above = here..runs.len();
@@ -283,7 +313,7 @@ impl Labeller {
                 self.components.push(Component {
                     label,
                     first_pixel: a.first,
-                    bbox: (a.x0, a.y0, a.x1 - a.x0 + 1, a.y1 - a.y0 + 1),
+                    bbox: (a.x0, a.first.1, a.x1 - a.x0 + 1, a.y1 - a.first.1 + 1),
                     moments: Moments::from_sums(a.n, a.sx, a.sy, a.sxx, a.sxy, a.syy),
                     touches_border: a.border,
                 });
@@ -329,6 +359,53 @@ impl Labeller {
     /// The components of the last call.
     pub fn components(&self) -> &[Component] {
         &self.components
+    }
+}
+
+/// Where a labelling's runs come from: `for_each_run(y, f)` calls `f(x0, x1)` for each run of
+/// row `y`, left to right.
+trait RowRuns {
+    fn for_each_run(&self, y: usize, f: impl FnMut(u32, u32));
+}
+
+/// The set bits of bit rows (the clear ones, when `invert`).
+struct BitRows<R> {
+    row: R,
+    invert: bool,
+    width: usize,
+}
+
+impl<'a, R: Fn(usize) -> &'a [u64]> RowRuns for BitRows<R> {
+    #[inline]
+    fn for_each_run(&self, y: usize, f: impl FnMut(u32, u32)) {
+        for_each_run((self.row)(y), self.invert, self.width, f);
+    }
+}
+
+/// The gaps between another labelling's runs: the pixels it did not label.
+struct Gaps<'a> {
+    runs: &'a [Run],
+    row_start: &'a [u32],
+    width: u32,
+}
+
+impl RowRuns for Gaps<'_> {
+    #[inline]
+    fn for_each_run(&self, y: usize, mut f: impl FnMut(u32, u32)) {
+        let row = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
+        // The gap before each run, then the one after the last: one call site, so that `f`
+        // (the labelling's loop body) is inlined here.
+        let mut x = 0;
+        for k in 0..=row.len() {
+            let (end, next) = match row.get(k) {
+                Some(r) => (r.x0, r.x1 + 1),
+                None => (self.width, self.width),
+            };
+            if end > x {
+                f(x, end - 1);
+            }
+            x = next;
+        }
     }
 }
 

@@ -146,7 +146,7 @@ impl Tracer {
         self.boundaries.clear();
         self.starts.clear();
         self.fg.label_binary(bin, 1, Connectivity::Eight);
-        self.bg.label_binary(bin, 0, Connectivity::Four);
+        self.bg.label_gaps(&self.fg, Connectivity::Four);
         // Holes: background components clear of the border, grouped by the component around
         // them. The pixel west of a hole's first pixel is foreground (a background one would
         // belong to the hole) and is where its trace starts, with the hole behind it (east).
