@@ -144,6 +144,8 @@ pub struct Labeller {
     components: Vec<Component>,
     /// Bit rows of the last [`Labeller::label`] image.
     scratch: Vec<u64>,
+    /// Where a row's bits change (see [`run_edges`]).
+    edges: Vec<u32>,
     /// Prefix sums of `x` and `x^2` along a row, for closed-form run moments.
     sums: Vec<(u64, u64)>,
     width: usize,
@@ -199,13 +201,11 @@ impl Labeller {
                 }
             }
         }
-        let rows = BitRows {
-            row: |y| &bits[y * n..(y + 1) * n],
-            invert: false,
-            width,
-        };
-        self.label_rows(&rows, width, height, conn);
+        let mut edges = std::mem::take(&mut self.edges);
+        let mut rows = BitRows::new(|y| &bits[y * n..(y + 1) * n], false, width, &mut edges);
+        self.label_rows(&mut rows, width, height, conn);
         self.scratch = bits;
+        self.edges = edges;
         &self.components
     }
 
@@ -217,12 +217,10 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         let (w, h) = (image.width(), image.height());
-        let bits = BitRows {
-            row: |y| image.row_bits(y),
-            invert: value == 0,
-            width: w,
-        };
-        self.label_rows(&bits, w, h, conn);
+        let mut edges = std::mem::take(&mut self.edges);
+        let mut bits = BitRows::new(|y| image.row_bits(y), value == 0, w, &mut edges);
+        self.label_rows(&mut bits, w, h, conn);
+        self.edges = edges;
         &self.components
     }
 
@@ -230,17 +228,23 @@ impl Labeller {
     /// `fg`'s runs, row by row, so no pixel is read again (the second polarity of a binary
     /// image costs only its union-find).
     pub fn label_gaps(&mut self, fg: &Labeller, conn: Connectivity) -> &[Component] {
-        let gaps = Gaps {
+        let mut gaps = Gaps {
             runs: &fg.runs,
             row_start: &fg.row_start,
             width: fg.width as u32,
         };
-        self.label_rows(&gaps, fg.width, fg.height, conn);
+        self.label_rows(&mut gaps, fg.width, fg.height, conn);
         &self.components
     }
 
     /// Labels the runs `src` gives, row by row.
-    fn label_rows(&mut self, src: &impl RowRuns, width: usize, height: usize, conn: Connectivity) {
+    fn label_rows(
+        &mut self,
+        src: &mut impl RowRuns,
+        width: usize,
+        height: usize,
+        conn: Connectivity,
+    ) {
         self.width = width;
         self.height = height;
         if self.sums.len() != width + 1 {
@@ -365,20 +369,37 @@ impl Labeller {
 /// Where a labelling's runs come from: `for_each_run(y, f)` calls `f(x0, x1)` for each run of
 /// row `y`, left to right.
 trait RowRuns {
-    fn for_each_run(&self, y: usize, f: impl FnMut(u32, u32));
+    fn for_each_run(&mut self, y: usize, f: impl FnMut(u32, u32));
 }
 
 /// The set bits of bit rows (the clear ones, when `invert`).
-struct BitRows<R> {
+struct BitRows<'e, R> {
     row: R,
     invert: bool,
     width: usize,
+    edges: &'e mut Vec<u32>,
 }
 
-impl<'a, R: Fn(usize) -> &'a [u64]> RowRuns for BitRows<R> {
+impl<'e, R> BitRows<'e, R> {
+    fn new(row: R, invert: bool, width: usize, edges: &'e mut Vec<u32>) -> Self {
+        // A row of `width` pixels changes at most `width + 1` times.
+        edges.resize(width + 1, 0);
+        Self {
+            row,
+            invert,
+            width,
+            edges,
+        }
+    }
+}
+
+impl<'a, R: Fn(usize) -> &'a [u64]> RowRuns for BitRows<'_, R> {
     #[inline]
-    fn for_each_run(&self, y: usize, f: impl FnMut(u32, u32)) {
-        for_each_run((self.row)(y), self.invert, self.width, f);
+    fn for_each_run(&mut self, y: usize, mut f: impl FnMut(u32, u32)) {
+        let n = run_edges((self.row)(y), self.invert, self.width, self.edges);
+        for e in self.edges[..n].chunks_exact(2) {
+            f(e[0], e[1] - 1);
+        }
     }
 }
 
@@ -391,7 +412,7 @@ struct Gaps<'a> {
 
 impl RowRuns for Gaps<'_> {
     #[inline]
-    fn for_each_run(&self, y: usize, mut f: impl FnMut(u32, u32)) {
+    fn for_each_run(&mut self, y: usize, mut f: impl FnMut(u32, u32)) {
         let row = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
         // The gap before each run, then the one after the last: one call site, so that `f`
         // (the labelling's loop body) is inlined here.
@@ -409,60 +430,40 @@ impl RowRuns for Gaps<'_> {
     }
 }
 
-/// Calls `f(x0, x1)` for each run of set bits (clear bits, when `invert`) in a row of
-/// `width` pixels stored 64 to a word with the bits past the width clear, left to right.
+/// Writes where a row of `width` pixels, stored 64 to a word with the bits past the width
+/// clear, changes between clear and set bits (set and clear, when `invert`) to `edges`: each
+/// run `[x0, x1]` of set bits gives `x0` and `x1 + 1`, left to right. Returns how many were
+/// written. The changes come a word at a time (`w ^ (w << 1 | carry)`), so the branches follow
+/// the words, not each run: on a noisy row a branch per run would be mispredicted often.
+///
+/// # Panics
+/// If `edges` is shorter than `width + 1`.
 #[inline]
-fn for_each_run(words: &[u64], invert: bool, width: usize, mut f: impl FnMut(u32, u32)) {
-    let n = words.len();
+fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> usize {
     let flip = if invert { u64::MAX } else { 0 };
     let tail = match width % 64 {
         0 => u64::MAX,
         r => (1u64 << r) - 1,
     };
-    let word = |i: usize| (words[i] ^ flip) & if i + 1 == n { tail } else { u64::MAX };
-    if n == 0 {
-        return;
-    }
-    let mut i = 0;
-    // The bits of word `i` not yet consumed.
-    let mut cur = word(0);
-    loop {
-        while cur == 0 {
-            i += 1;
-            if i == n {
-                return;
-            }
-            cur = word(i);
-        }
-        let s = cur.trailing_zeros();
-        let x0 = i as u32 * 64 + s;
-        // Set bits from `s` up; the shift brings in zeros, so a run reaching the word's end
-        // shows as `s + ones == 64`.
-        let ones = (!(cur >> s)).trailing_zeros();
-        let end = if s + ones < 64 {
-            cur &= u64::MAX << (s + ones);
-            i as u32 * 64 + s + ones
-        } else {
-            // The run goes on into the next words.
-            loop {
-                i += 1;
-                if i == n {
-                    cur = 0;
-                    break n as u32 * 64;
-                }
-                let w = word(i);
-                if w != u64::MAX {
-                    let z = (!w).trailing_zeros();
-                    cur = w & (u64::MAX << z);
-                    break i as u32 * 64 + z;
-                }
-            }
-        };
-        f(x0, end.min(width as u32) - 1);
-        if i == n {
-            return;
+    let last = words.len().wrapping_sub(1);
+    let (mut n, mut carry) = (0, 0);
+    for (i, &w) in words.iter().enumerate() {
+        let w = (w ^ flip) & if i == last { tail } else { u64::MAX };
+        let mut t = w ^ (w << 1 | carry);
+        carry = w >> 63;
+        let base = i as u32 * 64;
+        while t != 0 {
+            edges[n] = base + t.trailing_zeros();
+            n += 1;
+            t &= t - 1;
         }
     }
+    if carry != 0 {
+        // A run up to the last pixel of a row whose width is a multiple of 64.
+        edges[n] = width as u32;
+        n += 1;
+    }
+    n
 }
 
 /// Joins two roots, keeping the smaller label and its sums; returns the root.
@@ -544,8 +545,12 @@ mod tests {
                             x += 1;
                         }
                     }
-                    let mut got = Vec::new();
-                    for_each_run(bin.row_bits(0), invert, width, |a, b| got.push((a, b)));
+                    let mut edges = vec![0; width + 1];
+                    let n = run_edges(bin.row_bits(0), invert, width, &mut edges);
+                    let got: Vec<(u32, u32)> = edges[..n]
+                        .chunks_exact(2)
+                        .map(|e| (e[0], e[1] - 1))
+                        .collect();
                     assert_eq!(got, want, "width {width} phase {phase} invert {invert}");
                 }
             }
