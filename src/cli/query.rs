@@ -2,6 +2,8 @@
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
+use serde::Deserialize;
+use std::borrow::Cow;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
@@ -80,7 +82,7 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);
     let mut line = String::new();
-    let mut next = |line: &mut String| -> anyhow::Result<serde_json::Value> {
+    let mut next = |line: &mut String| -> anyhow::Result<()> {
         line.clear();
         let n = reader.read_line(line).map_err(|e| {
             if matches!(
@@ -95,14 +97,10 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
         if n == 0 {
             bail!("the daemon closed the connection");
         }
-        serde_json::from_str(line.trim_end()).with_context(|| {
-            format!(
-                "the daemon sent a line that is not JSON: {}",
-                line.trim_end()
-            )
-        })
+        Ok(())
     };
-    let greeting = next(&mut line)?;
+    next(&mut line)?;
+    let greeting: serde_json::Value = parse(&line)?;
     if greeting["class"] != "VERSION" {
         bail!(
             "{} is not an inflink socket (it greeted with {})",
@@ -117,16 +115,17 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
             inflink::daemon::protocol::PROTO_MAJOR
         );
     }
-    let print = |v: &serde_json::Value, raw: &str| -> anyhow::Result<()> {
+    let print = |raw: &str| -> anyhow::Result<()> {
         if a.pretty {
-            outln!("{}", serde_json::to_string_pretty(v)?);
+            let v: serde_json::Value = parse(raw)?;
+            outln!("{}", serde_json::to_string_pretty(&v)?);
         } else {
             outln!("{}", raw.trim_end());
         }
         Ok(())
     };
     let (request, want): (&str, &[&str]) = match a.what {
-        What::Version => return print(&greeting, &line.clone()),
+        What::Version => return print(&line),
         What::State => ("?STATE;", &["STATE", "STATUS"]),
         What::Devices => ("?DEVICES;", &["DEVICES"]),
         What::Stats => ("?STATS;", &["STATS"]),
@@ -134,39 +133,68 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
     };
     writer.write_all(format!("{request}\n").as_bytes())?;
     loop {
-        let v = next(&mut line)?;
-        let class = v["class"].as_str().unwrap_or("");
-        if class == "ERROR" {
+        next(&mut line)?;
+        let head: Head = parse(&line)?;
+        if head.class == "ERROR" {
             bail!(
                 "the daemon refused {request}: {}",
-                v["message"].as_str().unwrap_or("?")
+                head.message
+                    .as_ref()
+                    .and_then(|m| m.as_str())
+                    .unwrap_or("?")
             );
         }
-        if want.contains(&class) {
+        if want.contains(&&*head.class) {
             if a.what != What::Watch {
-                return print(&v, &line.clone());
+                return print(&line);
             }
             break;
         }
     }
-    // Watching: every message until the count, the end of the connection, or Ctrl-C.
+    // Watching: every message until the count, the end of the connection, or Ctrl-C. Each
+    // line is checked as JSON but only its class and state are kept: a client parsing every
+    // state into a tree took CPU from the daemon beside it, 115 times a second.
     let mut states = 0;
     loop {
         if a.count.is_some_and(|c| states >= c) {
             return Ok(());
         }
-        line.clear();
-        let v = match next(&mut line) {
-            Ok(v) => v,
+        match next(&mut line) {
+            Ok(()) => {}
             Err(e) if e.to_string().contains("closed") => return Ok(()),
             Err(e) => return Err(e),
-        };
-        print(&v, &line.clone())?;
-        if v["class"] == "STATE" {
+        }
+        let head: Head = parse(&line)?;
+        print(&line)?;
+        if head.class == "STATE" {
             states += 1;
         }
-        if v["class"] == "STATUS" && v["state"] == "stopping" {
+        if head.class == "STATUS"
+            && head.state.as_ref().and_then(|m| m.as_str()) == Some("stopping")
+        {
             return Ok(());
         }
     }
+}
+
+/// What this client reads of every message; the rest is checked as JSON but not kept.
+#[derive(Deserialize)]
+struct Head<'a> {
+    #[serde(borrow)]
+    class: Cow<'a, str>,
+    // Values, not strings, so that a message using either name otherwise still reads.
+    #[serde(default)]
+    state: Option<serde_json::Value>,
+    #[serde(default)]
+    message: Option<serde_json::Value>,
+}
+
+/// A line from the daemon as JSON, or an error quoting it.
+fn parse<'a, T: Deserialize<'a>>(line: &'a str) -> anyhow::Result<T> {
+    serde_json::from_str(line.trim_end()).with_context(|| {
+        format!(
+            "the daemon sent a line that is not JSON: {}",
+            line.trim_end()
+        )
+    })
 }
