@@ -575,6 +575,77 @@ fn query_is_a_working_client() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("is `inflink serve` running?"));
 }
 
+/// Serves one connection of `lines` after the greeting and the client's request, then closes.
+fn scripted_server(sock: &Path, lines: &'static [&'static str]) -> std::thread::JoinHandle<String> {
+    let listener = std::os::unix::net::UnixListener::bind(sock).unwrap();
+    std::thread::spawn(move || {
+        let (stream, _) = listener.accept().unwrap();
+        let mut w = stream.try_clone().unwrap();
+        w.write_all(
+            b"{\"class\":\"VERSION\",\"release\":\"test\",\"proto_major\":1,\"proto_minor\":0}\n",
+        )
+        .unwrap();
+        let mut request = String::new();
+        BufReader::new(stream).read_line(&mut request).unwrap();
+        for l in lines {
+            w.write_all(format!("{l}\n").as_bytes()).unwrap();
+        }
+        request
+    })
+}
+
+#[test]
+fn query_watch_prints_the_bytes_it_read_and_names_a_broken_line() {
+    let dir = crate::util::tempdir();
+    // A state with fields of any shape, a status, then a line that is not JSON.
+    let lines: &[&str] = &[
+        r#"{"class":"WATCH","enable":true}"#,
+        r#"{"class":"STATE","seq":7,"state":{"not":"a string"},"tip":[0.1, 0.2]}"#,
+        r#"{"class":"STATUS","state":"disconnected","message":"camera unplugged"}"#,
+        "this is not json",
+    ];
+    let sock = dir.path().join("broken.sock");
+    let server = scripted_server(&sock, lines);
+    let out = Command::new(crate::util::bin())
+        .args(["query", "--timeout", "10", "--socket"])
+        .arg(&sock)
+        .arg("watch")
+        .output()
+        .unwrap();
+    assert_eq!(server.join().unwrap().trim(), r#"?WATCH={"enable":true}"#);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not JSON: this is not json"), "{err}");
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        format!("{}\n{}\n", lines[1], lines[2])
+    );
+    // A daemon saying it stops ends the watch without an error.
+    let lines: &[&str] = &[
+        r#"{"class":"WATCH","enable":true}"#,
+        r#"{"class":"STATUS","state":"stopping","message":"SIGTERM"}"#,
+        "never read",
+    ];
+    let sock = dir.path().join("stopping.sock");
+    let server = scripted_server(&sock, lines);
+    let out = Command::new(crate::util::bin())
+        .args(["query", "--timeout", "10", "--socket"])
+        .arg(&sock)
+        .arg("watch")
+        .output()
+        .unwrap();
+    server.join().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        format!("{}\n", lines[1])
+    );
+}
+
 #[test]
 fn a_client_that_pauses_is_told_exactly_how_many_states_it_lost() {
     let d = Daemon::looping("queue_bytes = 8192\ndrop_limit = 100000\nstall_timeout_s = 60");
