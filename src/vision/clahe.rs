@@ -109,17 +109,21 @@ impl Clahe {
             }
             for i in 0..tx {
                 let h = &self.hist[i * 512..(i + 1) * 512];
-                let mut hist = [0i64; 256];
+                // 32-bit counts (a tile has fewer than 2^31 pixels), so that the clipping
+                // below runs in vector registers.
+                let mut hist = [0i32; 256];
                 for (k, o) in hist.iter_mut().enumerate() {
-                    *o = i64::from(h[k] + h[256 + k]);
+                    *o = (h[k] + h[256 + k]) as i32;
                 }
                 if clip > 0 {
+                    let clip = clip.min(i64::from(i32::MAX)) as i32;
+                    // Without a branch per level (whether a level is over the limit is as
+                    // good as random from tile to tile), so the loop also vectorises.
                     let mut clipped = 0;
                     for h in hist.iter_mut() {
-                        if *h > clip {
-                            clipped += *h - clip;
-                            *h = clip;
-                        }
+                        let excess = (*h - clip).max(0);
+                        clipped += excess;
+                        *h -= excess;
                     }
                     let batch = clipped / 256;
                     let mut residual = clipped - batch * 256;
@@ -140,7 +144,7 @@ impl Clahe {
                 // The running sum first, then its scaling in a loop without a dependency from
                 // level to level, which the compiler turns into vector arithmetic.
                 let mut cumulative = [0f32; 256];
-                let mut sum = 0i64;
+                let mut sum = 0i32;
                 for (c, &h) in cumulative.iter_mut().zip(&hist) {
                     sum += h;
                     // Exact: the sum is at most the tile's area.
