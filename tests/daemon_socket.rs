@@ -604,14 +604,17 @@ fn query_watch_prints_the_bytes_it_read_and_names_a_broken_line() {
         r#"{"class":"STATUS","state":"disconnected","message":"camera unplugged"}"#,
         "this is not json",
     ];
+    let watch = |sock: &Path| {
+        Command::new(crate::util::bin())
+            .args(["query", "--timeout", "10", "--socket"])
+            .arg(sock)
+            .arg("watch")
+            .output()
+            .unwrap()
+    };
     let sock = dir.path().join("broken.sock");
     let server = scripted_server(&sock, lines);
-    let out = Command::new(crate::util::bin())
-        .args(["query", "--timeout", "10", "--socket"])
-        .arg(&sock)
-        .arg("watch")
-        .output()
-        .unwrap();
+    let out = watch(&sock);
     assert_eq!(server.join().unwrap().trim(), r#"?WATCH={"enable":true}"#);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -628,12 +631,7 @@ fn query_watch_prints_the_bytes_it_read_and_names_a_broken_line() {
     ];
     let sock = dir.path().join("stopping.sock");
     let server = scripted_server(&sock, lines);
-    let out = Command::new(crate::util::bin())
-        .args(["query", "--timeout", "10", "--socket"])
-        .arg(&sock)
-        .arg("watch")
-        .output()
-        .unwrap();
+    let out = watch(&sock);
     server.join().unwrap();
     assert!(
         out.status.success(),
