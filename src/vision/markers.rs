@@ -13,7 +13,7 @@
 
 use super::label::Component;
 use super::moments::Moments;
-use super::trace::{BoundaryKind, Tracer};
+use super::trace::{Boundary, BoundaryKind, Tracer};
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
 use serde::Serialize;
@@ -242,43 +242,33 @@ impl Identifier {
     /// ([`Tracer::walk`]) identifies exactly what walking them all would.
     pub fn select(&mut self, tracer: &Tracer, model: &RingModel, wanted: &mut Vec<bool>) {
         let boundaries = tracer.boundaries();
-        let fg = tracer.foreground().components();
         let bg = tracer.background().components();
-        // Per hole: 0 holds nothing, 1 holds only specks, 2 holds a light region to walk into.
-        self.child_count.clear();
-        self.child_count.resize(boundaries.len(), 0);
-        for b in boundaries {
-            if let (BoundaryKind::Outer, Some(p)) = (b.kind, b.parent) {
-                let light = fg[b.component as usize - 1].area() >= MIN_REGION;
-                self.child_count[p] = self.child_count[p].max(1 + u32::from(light));
-            }
-        }
+        // Nothing is walked yet, so every area is zero and which region `best_child` names
+        // means nothing here; whether it names one (a light region to walk into) is all that
+        // is asked.
+        self.nest(boundaries, tracer.foreground().components());
         wanted.clear();
-        wanted.extend(boundaries.iter().zip(&self.child_count).map(|(b, &holds)| {
-            match (b.kind, holds, b.hole) {
-                (BoundaryKind::Outer, _, _) | (_, 2, _) => true,
-                (BoundaryKind::Hole, 0, Some(l)) => {
-                    marker_blob(&bg[l as usize - 1], model).is_some()
-                }
-                _ => false,
-            }
-        }));
+        wanted.extend(
+            boundaries
+                .iter()
+                .enumerate()
+                .map(|(i, b)| match (b.kind, b.hole) {
+                    (BoundaryKind::Outer, _) => true,
+                    _ if self.best_child[i] != usize::MAX => true,
+                    (BoundaryKind::Hole, Some(l)) if self.child_count[i] == 0 => {
+                        marker_blob(&bg[l as usize - 1], model).is_some()
+                    }
+                    _ => false,
+                }),
+        );
     }
 
-    /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
-    ///
-    /// The boundaries [`Identifier::select`] flags must have been traced; the others need not.
-    pub fn identify(&mut self, tracer: &Tracer, model: &RingModel) -> &EyeMarkers {
-        let boundaries = tracer.boundaries();
-        let fg = tracer.foreground().components();
-        let bg = tracer.background().components();
-        // Polygon moments, summed by the trace, for the boundaries that become features.
-        let poly = |i: usize| Features::of(&boundaries[i].moments());
-        let big = |c: &Component| c.area() >= MIN_REGION;
+    /// For each hole: how many light regions sit in it (`child_count`), and of those of at
+    /// least [`MIN_REGION`] pixels the one whose boundary encloses the most (`best_child`,
+    /// `usize::MAX` for none).
+    fn nest(&mut self, boundaries: &[Boundary], fg: &[Component]) {
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
-        // Area each boundary encloses: what a light region holds, including everything inside.
         let enclosed = |i: usize| boundaries[i].area();
-        // For each hole: how many light regions sit in it, and the one enclosing the most.
         self.best_child.clear();
         self.best_child.resize(boundaries.len(), usize::MAX);
         self.child_count.clear();
@@ -294,6 +284,22 @@ impl Identifier {
                 }
             }
         }
+    }
+
+    /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
+    ///
+    /// The boundaries [`Identifier::select`] flags must have been traced; the others need not.
+    pub fn identify(&mut self, tracer: &Tracer, model: &RingModel) -> &EyeMarkers {
+        let boundaries = tracer.boundaries();
+        let fg = tracer.foreground().components();
+        let bg = tracer.background().components();
+        // Polygon moments, summed by the trace, for the boundaries that become features.
+        let poly = |i: usize| Features::of(&boundaries[i].moments());
+        let big = |c: &Component| c.area() >= MIN_REGION;
+        let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
+        // Area each boundary encloses: what a light region holds, including everything inside.
+        let enclosed = |i: usize| boundaries[i].area();
+        self.nest(boundaries, fg);
         // Walk inwards from a light region: (hole boundary, outer boundary of the light inside
         // it). Into the hole, and then the light region, that encloses the most: a broken gap
         // (a C-shaped light region left by a dent or an occlusion) encloses little, the next
