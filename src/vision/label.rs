@@ -201,11 +201,8 @@ impl Labeller {
                 }
             }
         }
-        let mut edges = std::mem::take(&mut self.edges);
-        let mut rows = BitRows::new(|y| &bits[y * n..(y + 1) * n], false, width, &mut edges);
-        self.label_rows(&mut rows, width, height, conn);
+        self.label_bits(|y| &bits[y * n..(y + 1) * n], false, width, height, conn);
         self.scratch = bits;
-        self.edges = edges;
         &self.components
     }
 
@@ -217,10 +214,7 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         let (w, h) = (image.width(), image.height());
-        let mut edges = std::mem::take(&mut self.edges);
-        let mut bits = BitRows::new(|y| image.row_bits(y), value == 0, w, &mut edges);
-        self.label_rows(&mut bits, w, h, conn);
-        self.edges = edges;
+        self.label_bits(|y| image.row_bits(y), value == 0, w, h, conn);
         &self.components
     }
 
@@ -235,6 +229,21 @@ impl Labeller {
         };
         self.label_rows(&mut gaps, fg.width, fg.height, conn);
         &self.components
+    }
+
+    /// Labels the set bits of the bit rows `row` gives (the clear ones, when `invert`).
+    fn label_bits<'a>(
+        &mut self,
+        row: impl Fn(usize) -> &'a [u64],
+        invert: bool,
+        width: usize,
+        height: usize,
+        conn: Connectivity,
+    ) {
+        let mut edges = std::mem::take(&mut self.edges);
+        let mut rows = BitRows::new(row, invert, width, &mut edges);
+        self.label_rows(&mut rows, width, height, conn);
+        self.edges = edges;
     }
 
     /// Labels the runs `src` gives, row by row.
