@@ -153,10 +153,11 @@ fn noise_specks_change_nothing_that_was_found() {
 }
 
 #[test]
-fn walking_only_the_boundaries_identification_reads_finds_the_same_markers() {
-    // The pipeline walks only the boundaries `Identifier::select` flags; everything it reports
-    // must be what walking every boundary gives, on every frame and eye (including the
-    // contact recording's broken gaps and the LED recording's thousands of specks).
+fn finding_the_boundaries_without_walking_them_identifies_what_tracing_them_does() {
+    // The pipeline walks no boundary: their moments come from the labellings' runs. Everything
+    // it reports must be what tracing every boundary gives, on every frame and eye (including
+    // the contact recording's broken gaps and the LED recording's thousands of specks), and
+    // the edges the contact rule asks third moments of, traced on request, must be too.
     for (name, clahe) in [
         ("stereo-multi.mcap", None),
         ("stereo-contact.mcap", None),
@@ -164,7 +165,7 @@ fn walking_only_the_boundaries_identification_reads_finds_the_same_markers() {
     ] {
         let (h, frames) = crate::util::stereo_frames(name);
         let (cal, g) = (h.calibration.unwrap(), h.geometry.unwrap());
-        let (mut walked, mut skipped) = (0, 0);
+        let mut edges = 0;
         for (k, (left, right)) in frames.iter().enumerate().step_by(3) {
             for (e, img) in [left, right].into_iter().enumerate() {
                 let b = Binarisation { clahe_clip: clahe };
@@ -172,27 +173,18 @@ fn walking_only_the_boundaries_identification_reads_finds_the_same_markers() {
                 let mut some = EyeProcessor::new(&cal.eyes[e], &g, b);
                 let want = all.process(img).clone();
                 assert_eq!(some.process(img), &want, "{name} frame {k} eye {e}");
-                // The edges the contact rule asks third moments of are there too.
+                assert!(some.tracer().boundaries().iter().all(|b| !b.is_traced()));
                 for id in 0..2 * want.rings.len() {
+                    let third = some.edge_third_moments(id);
                     assert_eq!(
-                        some.edge_third_moments(id),
+                        third,
                         all.edge_third_moments(id),
                         "{name} frame {k} eye {e} edge {id}"
                     );
+                    edges += usize::from(third.is_some());
                 }
-                let traced = some.tracer().boundaries().iter().filter(|b| b.is_traced());
-                walked += traced.count();
-                skipped += some.tracer().boundaries().len();
             }
         }
-        skipped -= walked;
-        assert!(walked > 0, "{name}: nothing walked");
-        if clahe.is_some() {
-            // What the selection is for: most of an LED frame's boundaries are specks.
-            assert!(
-                skipped > 2 * walked,
-                "{name}: {skipped} skipped, {walked} walked"
-            );
-        }
+        assert!(edges > 0, "{name}: no edge found");
     }
 }

@@ -1,7 +1,7 @@
 //! Vision against analytic shapes and a naive reference, over random sizes, positions and
 //! angles (property tests).
 
-use inflink::vision::{BinaryImage, Connectivity, Labeller, Moments};
+use inflink::vision::{BinaryImage, Connectivity, Labeller, Moments, Tracer};
 use proptest::prelude::*;
 use std::f64::consts::PI;
 
@@ -138,6 +138,44 @@ proptest! {
                 let plain = Labeller::new().label(&img, w, h, 0, gap_conn).to_vec();
                 prop_assert_eq!(gaps, plain);
             }
+        }
+    }
+
+    #[test]
+    fn moments_found_from_the_runs_are_those_of_the_walked_points(
+        seed in any::<u64>(),
+        w in 1usize..48,
+        h in 1usize..48,
+        density in 0.05f64..0.95,
+        blobs in 0usize..6,
+    ) {
+        // Noise, with rings and discs drawn over it (holes, components in holes, spurs where
+        // the noise touches them).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut img: Vec<u8> = (0..w * h).map(|_| u8::from(rng.random_bool(density))).collect();
+        for _ in 0..blobs {
+            let (cx, cy) = (rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64));
+            let (r0, r1) = (rng.random_range(0.0..8.0f64), rng.random_range(1.0..16.0f64));
+            let v = u8::from(rng.random_bool(0.5));
+            for (i, p) in img.iter_mut().enumerate() {
+                let d = ((i % w) as f64 - cx).hypot((i / w) as f64 - cy);
+                if d >= r0 && d < r1 {
+                    *p = v;
+                }
+            }
+        }
+        let bin = BinaryImage::from_mask(&img, w, h);
+        let mut found = Tracer::new();
+        let before = found.find(&bin).to_vec();
+        let mut walked = Tracer::new();
+        let after = walked.trace(&bin).to_vec();
+        prop_assert_eq!(before.len(), after.len());
+        for (k, (f, t)) in before.iter().zip(&after).enumerate() {
+            prop_assert!(!f.is_traced() && t.is_traced());
+            let want = Moments::of_pixel_polygon(walked.points(t));
+            prop_assert_eq!(f.moments(), want, "boundary {} of {:?}", k, t);
+            prop_assert_eq!(t.moments(), want);
         }
     }
 }

@@ -8,6 +8,7 @@ use super::otsu::{histogram, otsu_threshold};
 use super::trace::Tracer;
 use crate::camera::EyeCalibration;
 use crate::geometry::LinkGeometry;
+use std::cell::RefCell;
 
 /// Binarisation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,9 +27,10 @@ pub struct EyeProcessor {
     binary: BinaryImage,
     threshold: u8,
     tracer: Tracer,
-    /// Which boundaries to trace, a flag each; all of them if `every_boundary`.
-    wanted: Vec<bool>,
+    /// Whether to trace every boundary's points, not only find the boundaries.
     every_boundary: bool,
+    /// The points of the one boundary asked for by [`EyeProcessor::edge_third_moments`].
+    edge_points: RefCell<Vec<(u32, u32)>>,
     identifier: Identifier,
     model: RingModel,
 }
@@ -44,6 +46,9 @@ impl EyeProcessor {
         tracer.reserve(w, h, boundaries, w * h / 2);
         let mut identifier = Identifier::new();
         identifier.reserve(boundaries, g.rings.len());
+        // A ring's edge is about its bounding box's perimeter: the image's at most. (A longer
+        // one grows the buffer once.)
+        let edge_points = RefCell::new(Vec::with_capacity(4 * (w + h)));
         Self {
             width: eye.width as usize,
             height: eye.height as usize,
@@ -52,15 +57,15 @@ impl EyeProcessor {
             binary: BinaryImage::new(),
             threshold: 0,
             tracer,
-            wanted: Vec::with_capacity(boundaries),
             every_boundary: false,
+            edge_points,
             identifier,
             model: RingModel::new(eye, g),
         }
     }
 
-    /// Traces every boundary of each frame, not only those identification reads, so that
-    /// [`EyeProcessor::tracer`] holds them all (for drawing them); the markers are the same.
+    /// Traces the points of every boundary of each frame, so that [`EyeProcessor::tracer`]
+    /// holds them all (for drawing them); the markers are the same.
     pub fn with_every_boundary(mut self) -> Self {
         self.every_boundary = true;
         self
@@ -82,15 +87,12 @@ impl EyeProcessor {
         self.threshold = otsu_threshold(&histogram(src));
         self.binary
             .threshold(src, self.width, self.height, self.threshold);
+        // Identification reads only the boundaries' nesting and moments, which finding them
+        // gives without walking one.
         if self.every_boundary {
             self.tracer.trace(&self.binary);
         } else {
-            // Only what identification reads: an LED-lit frame's thousand noise specks are
-            // found by the labelling but not walked.
             self.tracer.find(&self.binary);
-            self.identifier
-                .select(&self.tracer, &self.model, &mut self.wanted);
-            self.tracer.walk(&self.binary, &self.wanted);
         }
         self.identifier.identify(&self.tracer, &self.model)
     }
@@ -107,22 +109,26 @@ impl EyeProcessor {
 
     /// Central third moments of edge `id` of the last frame (`2 r` the outer and `2 r + 1` the
     /// inner edge of ring `r`, from 0), about the edge polygon's centroid, in image pixels;
-    /// `None` if that edge was not found. Computed on request from the traced points: only
-    /// the contact rule's peak edge needs them, and every edge's would cost a quarter of the
-    /// vision stage.
+    /// `None` if that edge was not found. Computed on request from the edge's points, traced
+    /// then: only the contact rule's peak edge needs them, and every edge's would cost a
+    /// quarter of the vision stage.
     pub fn edge_third_moments(&self, id: usize) -> Option<ThirdMoments> {
         let b = self.identifier.edge_boundary(id / 2, id % 2 == 1)?;
         let boundary = self.tracer.boundaries().get(b)?;
         let centre = boundary.moments().centroid()?;
-        Some(ThirdMoments::of_pixel_polygon(
-            self.tracer.points(boundary),
-            centre,
-        ))
+        if boundary.is_traced() {
+            return Some(ThirdMoments::of_pixel_polygon(
+                self.tracer.points(boundary),
+                centre,
+            ));
+        }
+        let mut points = self.edge_points.borrow_mut();
+        self.tracer.trace_points(&self.binary, b, &mut points);
+        Some(ThirdMoments::of_pixel_polygon(&points, centre))
     }
 
-    /// The tracer holding the last frame's boundaries: all of them traced with
-    /// [`EyeProcessor::with_every_boundary`], else those identification reads
-    /// ([`crate::vision::Boundary::is_traced`]).
+    /// The tracer holding the last frame's boundaries, with their points with
+    /// [`EyeProcessor::with_every_boundary`] ([`crate::vision::Boundary::is_traced`]).
     pub fn tracer(&self) -> &Tracer {
         &self.tracer
     }

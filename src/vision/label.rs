@@ -123,11 +123,11 @@ impl Acc {
     }
 }
 
-/// A horizontal run of pixels with its provisional label.
+/// A horizontal run of pixels `[x0, x1]` with its provisional label.
 #[derive(Debug, Clone, Copy)]
-struct Run {
-    x0: u32,
-    x1: u32,
+pub(crate) struct Run {
+    pub(crate) x0: u32,
+    pub(crate) x1: u32,
     label: u32,
 }
 
@@ -347,7 +347,7 @@ impl Labeller {
         if x >= self.width || y >= self.height {
             return 0;
         }
-        let runs = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
+        let runs = self.row_runs(y);
         let i = runs.partition_point(|r| r.x0 as usize <= x);
         match i.checked_sub(1).map(|i| runs[i]) {
             Some(r) if x <= r.x1 as usize => self.remap[r.label as usize],
@@ -361,7 +361,7 @@ impl Labeller {
         out.clear();
         out.resize(self.width * self.height, 0);
         for y in 0..self.height {
-            let runs = &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize];
+            let runs = self.row_runs(y);
             for r in runs {
                 let s = y * self.width;
                 out[s + r.x0 as usize..=s + r.x1 as usize].fill(self.remap[r.label as usize]);
@@ -372,6 +372,38 @@ impl Labeller {
     /// The components of the last call.
     pub fn components(&self) -> &[Component] {
         &self.components
+    }
+
+    /// The rows of the last call.
+    pub(crate) fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The row width of the last call.
+    pub(crate) fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The runs of row `y` of the last call, left to right.
+    pub(crate) fn row_runs(&self, y: usize) -> &[Run] {
+        &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize]
+    }
+
+    /// The index among all runs of the last call (rows in order) of row `y`'s first run.
+    pub(crate) fn row_start(&self, y: usize) -> usize {
+        self.row_start[y] as usize
+    }
+
+    /// The label of a run of the last call.
+    #[inline]
+    pub(crate) fn label_of(&self, r: &Run) -> u32 {
+        self.remap[r.label as usize]
+    }
+
+    /// The label of the run at `index` among all runs of the last call.
+    #[inline]
+    pub(crate) fn label_of_run(&self, index: usize) -> u32 {
+        self.label_of(&self.runs[index])
     }
 }
 

@@ -234,35 +234,6 @@ impl Identifier {
         self.edges.get(ring)?[usize::from(inner)]
     }
 
-    /// Flags the boundaries whose polygons [`Identifier::identify`] reads, among those of a
-    /// [`Tracer::find`]: every outer boundary; the holes that hold a light region of at least
-    /// [`MIN_REGION`] pixels, which the chain walks through; and the holes holding nothing
-    /// whose dark region could be a cap marker. Noise specks, which an LED-lit frame has by
-    /// the thousand, are left out, and walking only the flagged boundaries
-    /// ([`Tracer::walk`]) identifies exactly what walking them all would.
-    pub fn select(&mut self, tracer: &Tracer, model: &RingModel, wanted: &mut Vec<bool>) {
-        let boundaries = tracer.boundaries();
-        let bg = tracer.background().components();
-        // Nothing is walked yet, so every area is zero and which region `best_child` names
-        // means nothing here; whether it names one (a light region to walk into) is all that
-        // is asked.
-        self.nest(boundaries, tracer.foreground().components());
-        wanted.clear();
-        wanted.extend(
-            boundaries
-                .iter()
-                .enumerate()
-                .map(|(i, b)| match (b.kind, b.hole) {
-                    (BoundaryKind::Outer, _) => true,
-                    _ if self.best_child[i] != usize::MAX => true,
-                    (BoundaryKind::Hole, Some(l)) if self.child_count[i] == 0 => {
-                        marker_blob(&bg[l as usize - 1], model).is_some()
-                    }
-                    _ => false,
-                }),
-        );
-    }
-
     /// For each hole: how many light regions sit in it (`child_count`), and of those of at
     /// least [`MIN_REGION`] pixels the one whose boundary encloses the most (`best_child`,
     /// `usize::MAX` for none).
@@ -286,14 +257,13 @@ impl Identifier {
         }
     }
 
-    /// Identifies rings and cap markers from a traced binary image (foreground = light wall).
-    ///
-    /// The boundaries [`Identifier::select`] flags must have been traced; the others need not.
+    /// Identifies rings and cap markers from the boundaries of a binary image (foreground =
+    /// light wall), as [`Tracer::find`] gives them.
     pub fn identify(&mut self, tracer: &Tracer, model: &RingModel) -> &EyeMarkers {
         let boundaries = tracer.boundaries();
         let fg = tracer.foreground().components();
         let bg = tracer.background().components();
-        // Polygon moments, summed by the trace, for the boundaries that become features.
+        // Polygon moments, summed when the boundaries were found, for those that become features.
         let poly = |i: usize| Features::of(&boundaries[i].moments());
         let big = |c: &Component| c.area() >= MIN_REGION;
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();

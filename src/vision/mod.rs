@@ -16,6 +16,7 @@ mod label;
 mod markers;
 mod moments;
 mod otsu;
+mod polygon;
 mod trace;
 
 pub use binary::{BinaryImage, MAX_SIDE};

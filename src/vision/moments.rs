@@ -58,6 +58,59 @@ impl PolygonSums {
         a[5] = a[5].wrapping_add(c.wrapping_mul(y0 * sy + y1 * y1));
     }
 
+    /// The sums, with the same scale factors, of the part of the strip between rows 0 and 1
+    /// that lies between `x = 0` and the segment from `(p, 0)` to `(p + d, 1)`, for `d` in
+    /// `{-1, 0, 1}`. The region between two such segments has the difference of theirs, and
+    /// the same lower down has it moved down ([`PolygonSums::down`]): what the polygon sweep
+    /// adds up.
+    ///
+    /// Each sum is the integral along the segment of a primitive in `x` of `1, x, y, x^2, x y,
+    /// y^2`; with `x = p + d t`, `y = t` for `t` in `[0, 1]`, in closed form (`d^3 = d`).
+    pub(crate) fn west_of(p: i64, d: i64) -> Self {
+        let (p2, pd, dd) = (p * p, p * d, d * d);
+        Self([
+            2 * p + d,
+            3 * p2 + 3 * pd + dd,
+            3 * p + 2 * d,
+            4 * p2 * p + 6 * p2 * d + 4 * pd * d + d,
+            6 * p2 + 8 * pd + 3 * dd,
+            4 * p + 3 * d,
+        ])
+    }
+
+    /// The sums of the same region moved down `dy` rows (`m01` gains `dy m00`, `m11` gains
+    /// `dy m10`, `m02` gains `2 dy m01 + dy^2 m00`).
+    #[inline(always)]
+    pub(crate) fn down(&self, dy: i64) -> Self {
+        let a = &self.0;
+        Self([
+            a[0],
+            a[1],
+            a[2] + 3 * dy * a[0],
+            a[3],
+            a[4] + 4 * dy * a[1],
+            a[5] + 4 * dy * a[2] + 6 * dy * dy * a[0],
+        ])
+    }
+
+    /// Adds `o`'s sums.
+    #[inline(always)]
+    pub(crate) fn add(&mut self, o: &Self) {
+        for (a, b) in self.0.iter_mut().zip(o.0) {
+            *a = a.wrapping_add(b);
+        }
+    }
+
+    /// `self - o`, sum by sum.
+    #[inline(always)]
+    pub(crate) fn minus(&self, o: &Self) -> Self {
+        let mut d = *self;
+        for (a, b) in d.0.iter_mut().zip(o.0) {
+            *a = a.wrapping_sub(b);
+        }
+        d
+    }
+
     /// Twice the polygon's signed area.
     pub(crate) fn area2(&self) -> i64 {
         self.0[0]

@@ -17,6 +17,7 @@
 use super::binary::BinaryImage;
 use super::label::{Connectivity, Labeller};
 use super::moments::{Moments, PolygonSums};
+use super::polygon::PolygonSweep;
 
 /// Clockwise on screen, starting west: W, NW, N, NE, E, SE, S, SW.
 const DIRS: [(i32, i32); 8] = [
@@ -51,7 +52,7 @@ pub struct Boundary {
     pub hole: Option<u32>,
     /// Index of the enclosing boundary: a hole's outer boundary, or the hole a component sits in.
     pub parent: Option<usize>,
-    /// Whether its points and moments were traced (see [`Tracer::walk`]).
+    /// Whether its points were traced (see [`Tracer::trace`]).
     traced: bool,
     /// Which of the tracer's point buffers holds the points.
     lane: u8,
@@ -61,8 +62,8 @@ pub struct Boundary {
 }
 
 impl Boundary {
-    /// Whether the last walk traced this boundary: if not, it has no points, and its area and
-    /// moments are zero.
+    /// Whether [`Tracer::trace`] traced this boundary's points (after [`Tracer::find`] alone,
+    /// [`Tracer::points`] has none; the area and moments are known all the same).
     pub fn is_traced(&self) -> bool {
         self.traced
     }
@@ -73,8 +74,8 @@ impl Boundary {
         self.sums.area2().unsigned_abs() as f64 / 2.0
     }
 
-    /// Moments of the polygon through the boundary's pixel centres, summed during the trace:
-    /// equal to [`Moments::of_pixel_polygon`] of [`Tracer::points`].
+    /// Moments of the polygon through the boundary's pixel centres, summed from the runs when
+    /// the boundary was found: equal to [`Moments::of_pixel_polygon`] of its traced points.
     pub fn moments(&self) -> Moments {
         self.sums.moments()
     }
@@ -85,13 +86,12 @@ impl Boundary {
 pub struct Tracer {
     fg: Labeller,
     bg: Labeller,
+    sweep: PolygonSweep,
     /// Points of the boundaries traced in each of the two lanes.
     points: [Vec<(u32, u32)>; 2],
     boundaries: Vec<Boundary>,
     /// Where each boundary's trace starts, and the direction it comes from.
     starts: Vec<((u32, u32), u8)>,
-    /// The boundaries to walk, by index.
-    todo: Vec<usize>,
     /// Each lane's points on their way to its buffer.
     staging: Vec<(u32, u32)>,
     /// Holes as (component, hole label), sorted by component.
@@ -116,6 +116,7 @@ impl Tracer {
         // A run starts at most every other pixel; components and holes are fewer than boundaries.
         self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
         self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
+        self.sweep.reserve(boundaries, width);
         // Either lane may end up with nearly all of an image's points.
         for p in &mut self.points {
             p.reserve(points);
@@ -123,7 +124,6 @@ impl Tracer {
         self.staging.resize(2 * STAGED, (0, 0));
         self.boundaries.reserve(boundaries);
         self.starts.reserve(boundaries);
-        self.todo.reserve(boundaries);
         self.holes.reserve(boundaries);
         self.sorted_holes.reserve(boundaries);
         self.hole_count.reserve(boundaries + 2);
@@ -135,13 +135,22 @@ impl Tracer {
     /// outer boundary, then each of its holes in raster order of the hole's first pixel.
     pub fn trace(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.find(bin);
-        self.todo.clear();
-        self.todo.extend(0..self.boundaries.len());
-        self.walk_todo(bin)
+        self.points.iter_mut().for_each(Vec::clear);
+        self.staging.resize(2 * STAGED, (0, 0));
+        trace_all(
+            bin,
+            &self.starts,
+            &mut self.boundaries,
+            &mut self.points,
+            &mut self.staging,
+        );
+        &self.boundaries
     }
 
-    /// Finds the boundaries of `bin` with their nesting, as [`Tracer::trace`] lists them, from
-    /// the labellings alone: none is traced yet. [`Tracer::walk`] then traces those wanted.
+    /// Finds the boundaries of `bin` with their nesting and polygon moments, as
+    /// [`Tracer::trace`] lists them, from the labellings' runs alone (the moments from pairs of
+    /// runs, see `vision/polygon.rs`): no points are traced. [`Tracer::trace_points`] traces
+    /// one boundary's afterwards.
     pub fn find(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.boundaries.clear();
         self.starts.clear();
@@ -221,36 +230,22 @@ impl Tracer {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
             }
         }
-        &self.boundaries
-    }
-
-    /// Traces the boundaries found by the last [`Tracer::find`] (on the same `bin`) whose flag
-    /// in `wanted` is set, two at a time; the others keep no points and zero moments.
-    ///
-    /// # Panics
-    /// If `wanted` does not have a flag for every boundary.
-    pub fn walk(&mut self, bin: &BinaryImage, wanted: &[bool]) -> &[Boundary] {
-        assert_eq!(wanted.len(), self.boundaries.len(), "a flag per boundary");
-        self.todo.clear();
-        self.todo.extend((0..wanted.len()).filter(|&i| wanted[i]));
-        self.walk_todo(bin)
-    }
-
-    /// Traces the boundaries listed in `todo`, after clearing what an earlier walk left.
-    fn walk_todo(&mut self, bin: &BinaryImage) -> &[Boundary] {
-        self.points.iter_mut().for_each(Vec::clear);
+        // Each boundary encloses its own component's part and what the boundaries inside it
+        // enclose. Those come later in the list (a component's label follows the labels of
+        // the components around it), so one backward pass sums them up.
+        self.sweep.sweep(&self.fg, &self.bg);
         for b in &mut self.boundaries {
-            (b.traced, b.len, b.sums) = (false, 0, PolygonSums::default());
+            b.sums = match (b.kind, b.hole) {
+                (BoundaryKind::Hole, Some(h)) => self.sweep.dark(h),
+                _ => self.sweep.light(b.component),
+            };
         }
-        self.staging.resize(2 * STAGED, (0, 0));
-        trace_all(
-            bin,
-            &self.starts,
-            &self.todo,
-            &mut self.boundaries,
-            &mut self.points,
-            &mut self.staging,
-        );
+        for i in (0..self.boundaries.len()).rev() {
+            if let Some(p) = self.boundaries[i].parent {
+                let inner = self.boundaries[i].sums;
+                self.boundaries[p].sums.add(&inner);
+            }
+        }
         &self.boundaries
     }
 
@@ -261,6 +256,24 @@ impl Tracer {
     pub fn trace_mask(&mut self, mask: &[u8], width: usize, height: usize) -> &[Boundary] {
         let bin = BinaryImage::from_mask(mask, width, height);
         self.trace(&bin)
+    }
+
+    /// Traces the points of boundary `i` of the last [`Tracer::find`] (on the same `bin`) into
+    /// `out`, as [`Tracer::points`] would give them after a walk, leaving the tracer as it is.
+    ///
+    /// # Panics
+    /// If there is no boundary `i`.
+    pub fn trace_points(&self, bin: &BinaryImage, i: usize, out: &mut Vec<(u32, u32)>) {
+        let (start, back) = self.starts[i];
+        out.clear();
+        out.push(start);
+        if let Some(mut w) = Walk::new(bin, start, usize::from(back)) {
+            let (px, stride) = (bin.padded(), bin.stride());
+            let offset = offsets(stride);
+            while let Some(p) = w.step(px, stride, &offset) {
+                out.push(p);
+            }
+        }
     }
 
     /// The points of a boundary, `(x, y)` pixel centres in tracing order (the start is not
@@ -372,7 +385,6 @@ struct Walk {
     /// Buffer index of the start pixel, and the direction first taken from it.
     origin: usize,
     first: usize,
-    sums: PolygonSums,
 }
 
 impl Walk {
@@ -389,7 +401,6 @@ impl Walk {
             y: i64::from(start.1),
             origin,
             first,
-            sums: PolygonSums::default(),
         })
     }
 
@@ -400,9 +411,6 @@ impl Walk {
         self.c = self.c.wrapping_add_signed(offset[d]);
         let (dx, dy) = DIRS[d];
         let next = (self.x + i64::from(dx), self.y + i64::from(dy));
-        // The moments ride along: the walk is bound by the latency of finding the next pixel
-        // (offset, neighbourhood, table), and these sums are independent of it.
-        self.sums.add_edge((self.x, self.y), next);
         (self.x, self.y) = next;
         // A pixel reached by a step has the pixel it came from as a neighbour, so the lookup
         // never says "isolated" here; the mask keeps the index in range regardless.
@@ -410,6 +418,12 @@ impl Walk {
         // Back at the start, leaving the way it first left: done (Jacob's criterion).
         (self.c != self.origin || self.d != self.first).then_some((next.0 as u32, next.1 as u32))
     }
+}
+
+/// The buffer offset of the neighbour in each direction, for rows `stride` bytes apart.
+fn offsets(stride: usize) -> [isize; 8] {
+    let s = stride as isize;
+    [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1]
 }
 
 /// Points on their way to a lane's buffer: pushing each onto the Vec would cost a capacity
@@ -439,8 +453,8 @@ impl Staged<'_> {
     }
 }
 
-/// Traces the boundaries `todo` (`boundaries[i]` from `starts[i]`), two at a time in two
-/// lanes, each lane appending its points to its own buffer.
+/// Traces every boundary (`boundaries[i]` from `starts[i]`), two at a time in two lanes, each
+/// lane appending its points to its own buffer.
 ///
 /// One walk waits about 20 cycles a step on its chain of dependent loads (offset,
 /// neighbourhood, table); two independent walks interleaved in one loop overlap those waits.
@@ -449,7 +463,6 @@ impl Staged<'_> {
 fn trace_all(
     bin: &BinaryImage,
     starts: &[((u32, u32), u8)],
-    todo: &[usize],
     boundaries: &mut [Boundary],
     points: &mut [Vec<(u32, u32)>; 2],
     staging: &mut [(u32, u32)],
@@ -458,15 +471,14 @@ fn trace_all(
     // of an image pixel a valid index.
     let px = bin.padded();
     let stride = bin.stride();
-    let s = stride as isize;
-    let offset: [isize; 8] = [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1];
+    let offset = offsets(stride);
     let [out0, out1] = points;
     let mut next = 0;
     // Starts the next boundary in a lane, finishing isolated pixels on the way: the boundary's
     // index and its walk, or `None` when every boundary has been started.
     let mut begin = |out: &mut Vec<(u32, u32)>, lane: u8, boundaries: &mut [Boundary]| {
-        while let Some(&i) = todo.get(next) {
-            let (start, back) = starts[i];
+        while let Some(&(start, back)) = starts.get(next) {
+            let i = next;
             let b = &mut boundaries[i];
             next += 1;
             (b.traced, b.lane, b.start, b.len) = (true, lane, out.len(), 1);
@@ -477,12 +489,10 @@ fn trace_all(
         }
         None
     };
-    let finish =
-        |b: &mut Boundary, w: &Walk, staged: &mut Staged<'_>, out: &mut Vec<(u32, u32)>| {
-            staged.flush(out);
-            b.len = out.len() - b.start;
-            b.sums = w.sums;
-        };
+    let finish = |b: &mut Boundary, staged: &mut Staged<'_>, out: &mut Vec<(u32, u32)>| {
+        staged.flush(out);
+        b.len = out.len() - b.start;
+    };
     let (buf_a, buf_b) = staging.split_at_mut(STAGED);
     let mut sa = Staged { buf: buf_a, n: 0 };
     let mut sb = Staged { buf: buf_b, n: 0 };
@@ -495,7 +505,7 @@ fn trace_all(
             match wa.step(px, stride, &offset) {
                 Some(p) => sa.push(p, out0),
                 None => {
-                    finish(&mut boundaries[ia], &wa, &mut sa, out0);
+                    finish(&mut boundaries[ia], &mut sa, out0);
                     a = begin(out0, 0, boundaries);
                     b = Some((ib, wb));
                     break;
@@ -504,7 +514,7 @@ fn trace_all(
             match wb.step(px, stride, &offset) {
                 Some(p) => sb.push(p, out1),
                 None => {
-                    finish(&mut boundaries[ib], &wb, &mut sb, out1);
+                    finish(&mut boundaries[ib], &mut sb, out1);
                     b = begin(out1, 1, boundaries);
                     a = Some((ia, wa));
                     break;
@@ -518,7 +528,7 @@ fn trace_all(
             while let Some(p) = w.step(px, stride, &offset) {
                 staged.push(p, out);
             }
-            finish(&mut boundaries[i], &w, staged, out);
+            finish(&mut boundaries[i], staged, out);
         }
     }
 }

@@ -1,0 +1,181 @@
+//! The polygon moments of every boundary at once, from the labellings' runs: no boundary is
+//! walked.
+//!
+//! A traced boundary is a closed path through pixel centres (see [`crate::vision::trace`]).
+//! Cut the plane into strips between consecutive rows of centres. In a strip, the light part
+//! of the region a boundary of 8-connected light pixels encloses is, for each pair of
+//! 8-adjacent light runs (one in each row), the quadrilateral from the top run's span to the
+//! bottom run's, each side leaning at most one pixel (the pair `[a0, a1]` over `[b0, b1]` has
+//! top corners `max(a0, b0 - 1)`, `min(a1, b1 + 1)` and bottom corners `max(b0, a0 - 1)`,
+//! `min(b1, a1 + 1)`). This is the marching-squares region of the light pixel centres, cell by
+//! cell of the grid they make: a cell with four light corners whole, with three the triangle
+//! they span, with fewer nothing. What lies between two consecutive quadrilaterals of a strip
+//! belongs to one 4-connected dark component. So, with `light(C)` the quadrilaterals of light
+//! component `C` and `dark(H)` the pieces of dark component `H`:
+//!
+//! - the outer boundary of `C` encloses `light(C)` and what each of its holes' boundaries
+//!   encloses;
+//! - the boundary around hole `H` encloses `dark(H)` and what the outer boundaries of the light
+//!   components inside `H` enclose.
+//!
+//! A region of a strip between two leaning segments has the difference of the sums west of
+//! each ([`PolygonSums::west_of`], moved down to the strip), so one pass over the run pairs and
+//! one over the nesting give every boundary's sums, equal to the Green's-theorem sums along its
+//! traced points (the tests compare them on every boundary of random images, where the walk's
+//! are the reference, and the peer test with OpenCV's contour moments).
+//!
+//! Which dark component a piece belongs to: the piece after a quadrilateral holds the top row's
+//! gap after that quadrilateral's top run when the run ends at its east corner and the next
+//! quadrilateral starts at least two pixels further on, else the bottom row's gap after its
+//! bottom run (when the top run ends there but the next quadrilateral starts at its end, that
+//! one shares the top run and touches it only diagonally, and the piece is the triangle under
+//! the shared corner).
+
+use super::label::Labeller;
+use super::moments::PolygonSums;
+
+/// One light quadrilateral of a strip, and the dark piece west of it.
+#[derive(Debug, Clone, Copy)]
+struct Quad {
+    /// Top x and lean (`-1, 0, 1`) of its west and east sides.
+    west: (i32, i32),
+    east: (i32, i32),
+    /// Its light label's accumulator, and the dark piece's (0 for none).
+    light: u32,
+    piece: u32,
+}
+
+/// The sums of each light and each dark component's part of the enclosed regions, with the
+/// buffers kept between frames.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct PolygonSweep {
+    /// Per light label (from 1), then per dark label (from `dark`, which is one past the last
+    /// light label), its sums; index 0 is a sink for sides with nothing on one hand.
+    sums: Vec<PolygonSums>,
+    dark: usize,
+    /// The current strip's quadrilaterals.
+    quads: Vec<Quad>,
+    /// The sums west of each side in the strip from row 0 to row 1, by lean then top x, for
+    /// rows of `width` (the same side lower down has them moved down, [`PolygonSums::down`]).
+    /// Six loads a side instead of about thirty instructions; a table of `x^2` and `x^3`
+    /// alone, a sixth the size, made the LED frame slower.
+    west: Vec<PolygonSums>,
+    width: usize,
+}
+
+impl PolygonSweep {
+    /// Reserves room for `components` labels of each kind and rows of `width` pixels.
+    pub(crate) fn reserve(&mut self, components: usize, width: usize) {
+        self.sums.reserve(2 * components + 2);
+        // A pair of runs per run of either row, at most.
+        self.quads.reserve(width + 2);
+    }
+
+    /// Sums the parts of light components of `fg` (8-connected) and dark components of `bg`,
+    /// which must be [`Labeller::label_gaps`] of `fg` (4-connected): the gaps after `fg`'s runs
+    /// are found by index.
+    ///
+    /// Each strip is done in two passes: the run pairs give its quadrilaterals and which dark
+    /// component each piece between them belongs to, then a loop of arithmetic alone (without
+    /// the pairing's branches and state) sums them.
+    pub(crate) fn sweep(&mut self, fg: &Labeller, bg: &Labeller) {
+        let width = fg.width();
+        if self.width != width || self.west.is_empty() {
+            self.west.clear();
+            for d in -1..=1 {
+                self.west
+                    .extend((0..width as i64).map(|p| PolygonSums::west_of(p, d)));
+            }
+            self.width = width;
+        }
+        self.dark = fg.components().len() + 1;
+        self.sums.clear();
+        self.sums.resize(
+            self.dark + bg.components().len() + 1,
+            PolygonSums::default(),
+        );
+        let dark = self.dark as u32;
+        for y in 1..fg.height() {
+            let (top, bottom) = (fg.row_runs(y - 1), fg.row_runs(y));
+            let (Some(t0), Some(b0)) = (top.first(), bottom.first()) else {
+                continue;
+            };
+            // The gap after a row's run `k` is that row's gap `k`, or `k + 1` when the row
+            // starts with a gap.
+            let top_gaps = bg.row_start(y - 1) + usize::from(t0.x0 > 0);
+            let bottom_gaps = bg.row_start(y) + usize::from(b0.x0 > 0);
+            self.quads.clear();
+            let mut j = 0;
+            // The last quadrilateral's east side: its top x, whether its top run ends there,
+            // and its top and bottom runs.
+            let mut east: Option<(i32, bool, usize, usize)> = None;
+            for (bi, b) in bottom.iter().enumerate() {
+                let (b0, b1) = (b.x0 as i32, b.x1 as i32);
+                while j < top.len() && top[j].x1 as i32 + 1 < b0 {
+                    j += 1;
+                }
+                let light = fg.label_of(b);
+                for (k, a) in top.iter().enumerate().skip(j) {
+                    let (a0, a1) = (a.x0 as i32, a.x1 as i32);
+                    if a0 > b1 + 1 {
+                        break;
+                    }
+                    let (tl, bl) = (a0.max(b0 - 1), b0.max(a0 - 1));
+                    let (tr, br) = (a1.min(b1 + 1), b1.min(a1 + 1));
+                    // The dark piece since the last quadrilateral (see the module's notes).
+                    let piece = match east {
+                        Some((etr, ends, ek, ebi)) => {
+                            let gap = if ends && tl - etr >= 2 {
+                                top_gaps + ek
+                            } else {
+                                bottom_gaps + ebi
+                            };
+                            dark + bg.label_of_run(gap)
+                        }
+                        None => 0,
+                    };
+                    self.quads.push(Quad {
+                        west: (tl, bl - tl),
+                        east: (tr, br - tr),
+                        light,
+                        piece,
+                    });
+                    east = Some((tr, tr == a1, k, bi));
+                }
+            }
+            sum_strip(&mut self.sums, &self.quads, &self.west, width, y as i64 - 1);
+        }
+    }
+
+    /// The sums of light label `label`'s quadrilaterals.
+    pub(crate) fn light(&self, label: u32) -> PolygonSums {
+        self.sums[label as usize]
+    }
+
+    /// The sums of dark label `label`'s pieces.
+    pub(crate) fn dark(&self, label: u32) -> PolygonSums {
+        self.sums[self.dark + label as usize]
+    }
+}
+
+/// Adds each quadrilateral of the strip from row `y0` to `y0 + 1`, and the dark piece west of
+/// it, to their accumulators, with `west` the table of [`PolygonSweep::west`].
+#[inline]
+fn sum_strip(
+    sums: &mut [PolygonSums],
+    quads: &[Quad],
+    west: &[PolygonSums],
+    width: usize,
+    y0: i64,
+) {
+    let side = |(p, d): (i32, i32)| west[(d + 1) as usize * width + p as usize];
+    // The first quadrilateral's piece is the sink's, so what it takes away is moot.
+    let mut last_east = PolygonSums::default();
+    for q in quads {
+        let (w, e) = (side(q.west), side(q.east));
+        // Moving down is linear: the differences are moved, not each side.
+        sums[q.light as usize].add(&e.minus(&w).down(y0));
+        sums[q.piece as usize].add(&w.minus(&last_east).down(y0));
+        last_east = e;
+    }
+}
