@@ -1,7 +1,7 @@
 //! The lock-free hand-over of preallocated buffers between two threads.
 //!
-//! A [`Pool`] is a fixed set of boxed buffers moving between a producer and a consumer over
-//! two single-producer single-consumer rings (crate `ringbuf`): `filled` carries buffers with
+//! A pool ([`pool`]) is a fixed set of boxed buffers moving between a producer and a consumer
+//! over two single-producer single-consumer rings (crate `ringbuf`): `filled` carries buffers with
 //! data to the consumer, `free` brings them back. Nothing is allocated after construction, and
 //! neither side ever blocks on the other: a producer with no free buffer either waits (lossless
 //! replay) or drops and counts (live capture), by its own choice.

@@ -294,7 +294,7 @@ pub struct ContactRule {
     /// ([`crate::estimate::whole::WholeLink::refit_without`]).
     pub location_halfwidth: f64,
     /// inflink's rule: coefficients of the learned correction of the bump's place, one per
-    /// term of [`place_terms`] (empty: none, as for the paper's rule or too few training
+    /// feature of that correction (empty: none, as for the paper's rule or too few training
     /// contacts).
     pub place: Vec<f64>,
 }
