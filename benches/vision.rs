@@ -131,5 +131,47 @@ fn uniform_stages(c: &mut Criterion) {
     });
 }
 
+/// Stereo frames as the camera sends them, 8 ms apart, the core either sleeping or spinning
+/// between them: the rows above run frame after frame with the caches and the core warm,
+/// which a live pipeline at 115 frames/s never is.
+fn apart(c: &mut Criterion) {
+    use std::time::{Duration, Instant};
+    let (frames, mut p) = frames("stereo-multi.mcap", 30, None);
+    let mut k = 0;
+    for (label, spin) in [
+        ("stereo frame, uniform light, 8 ms apart, sleeping", false),
+        ("stereo frame, uniform light, 8 ms apart, spinning", true),
+    ] {
+        c.bench_function(label, |b| {
+            b.iter_custom(|n| {
+                let mut total = Duration::ZERO;
+                for _ in 0..n {
+                    let until = Instant::now() + Duration::from_millis(8);
+                    if spin {
+                        while Instant::now() < until {
+                            std::hint::spin_loop();
+                        }
+                    } else {
+                        std::thread::sleep(until.saturating_duration_since(Instant::now()));
+                    }
+                    let (l, r) = &frames[k % frames.len()];
+                    k += 1;
+                    let t = Instant::now();
+                    black_box(p[0].process(l));
+                    black_box(p[1].process(r));
+                    total += t.elapsed();
+                }
+                total
+            })
+        });
+    }
+}
+
 criterion_group!(benches, stereo, stages, uniform_stages);
-criterion_main!(benches);
+criterion_group! {
+    name = paced;
+    // Each sample sleeps 8 ms a frame: fewer, shorter samples keep the group to seconds.
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(4));
+    targets = apart
+}
+criterion_main!(benches, paced);
