@@ -179,3 +179,75 @@ fn sum_strip(
         last_east = e;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::vision::test_image::img;
+    use crate::vision::{BinaryImage, BoundaryKind, Moments, Tracer};
+
+    /// Moments of the boundaries `find` gives, without any walk.
+    fn found(rows: &[&str]) -> Vec<(BoundaryKind, Moments)> {
+        let (im, w, h) = img(rows);
+        let mut t = Tracer::new();
+        let bs = t.find(&BinaryImage::from_mask(&im, w, h));
+        assert!(bs.iter().all(|b| !b.is_traced()));
+        bs.iter().map(|b| (b.kind, b.moments())).collect()
+    }
+
+    fn moments(m: [f64; 6]) -> Moments {
+        let [m00, m10, m01, m20, m11, m02] = m;
+        Moments {
+            m00,
+            m10,
+            m01,
+            m20,
+            m11,
+            m02,
+        }
+    }
+
+    #[test]
+    fn a_ring_around_one_dark_pixel_is_a_square_around_a_diamond() {
+        // Through the light centres: the square [0, 2]^2, and around the hole the diamond
+        // |x - 1| + |y - 1| <= 1, whose integral of (x - 1)^2 is 1/3.
+        let b = found(&["###", "#.#", "###"]);
+        assert_eq!(b.len(), 2);
+        assert_eq!(
+            b[0],
+            (
+                BoundaryKind::Outer,
+                moments([4.0, 4.0, 4.0, 16.0 / 3.0, 4.0, 16.0 / 3.0])
+            )
+        );
+        assert_eq!(
+            b[1],
+            (
+                BoundaryKind::Hole,
+                moments([2.0, 2.0, 2.0, 7.0 / 3.0, 2.0, 7.0 / 3.0])
+            )
+        );
+    }
+
+    #[test]
+    fn three_pixels_in_an_l_enclose_a_triangle_and_a_diagonal_pair_nothing() {
+        // The triangle (0, 0), (1, 0), (0, 1): its integrals of x and x^2 are 1/6 and 1/12,
+        // of x y 1/24.
+        let l = found(&["##", "#."]);
+        assert_eq!(
+            l,
+            vec![(
+                BoundaryKind::Outer,
+                moments([
+                    0.5,
+                    1.0 / 6.0,
+                    1.0 / 6.0,
+                    1.0 / 12.0,
+                    1.0 / 24.0,
+                    1.0 / 12.0
+                ])
+            )]
+        );
+        let diagonal = found(&["#.", ".#"]);
+        assert_eq!(diagonal, vec![(BoundaryKind::Outer, Moments::default())]);
+    }
+}
