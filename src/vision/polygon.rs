@@ -56,11 +56,11 @@ pub(crate) struct PolygonSweep {
     /// The current strip's quadrilaterals.
     quads: Vec<Quad>,
     /// The sums west of each side in the strip from row 0 to row 1, by lean then top x, for
-    /// rows of `width` (the same side lower down has them moved down, [`PolygonSums::down`]).
+    /// rows of the last sweep's width (the same side lower down has them moved down,
+    /// [`PolygonSums::down`]).
     /// Six loads a side instead of about thirty instructions; a table of `x^2` and `x^3`
     /// alone, a sixth the size, made the LED frame slower.
     west: Vec<PolygonSums>,
-    width: usize,
 }
 
 impl PolygonSweep {
@@ -80,13 +80,12 @@ impl PolygonSweep {
     /// the pairing's branches and state) sums them.
     pub(crate) fn sweep(&mut self, fg: &Labeller, bg: &Labeller) {
         let width = fg.width();
-        if self.width != width || self.west.is_empty() {
+        if self.west.len() != 3 * width {
             self.west.clear();
             for d in -1..=1 {
                 self.west
                     .extend((0..width as i64).map(|p| PolygonSums::west_of(p, d)));
             }
-            self.width = width;
         }
         self.dark = fg.components().len() + 1;
         self.sums.clear();

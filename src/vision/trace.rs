@@ -186,7 +186,10 @@ impl Tracer {
             .resize(self.bg.components().len() + 1, None);
         let mut holes = self.holes.iter().peekable();
         self.outer_of.clear();
-        let blank = |kind, component, hole, parent| Boundary {
+        // Each boundary starts with its own component's part of what it encloses; what the
+        // boundaries inside it enclose is added below.
+        self.sweep.sweep(&self.fg, &self.bg);
+        let blank = |kind, component, hole, parent, sums| Boundary {
             kind,
             component,
             hole,
@@ -195,14 +198,15 @@ impl Tracer {
             lane: 0,
             start: 0,
             len: 0,
-            sums: PolygonSums::default(),
+            sums,
         };
         for c in self.fg.components() {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
             self.starts.push((c.first_pixel, 0));
+            let light = self.sweep.light(c.label);
             self.boundaries
-                .push(blank(BoundaryKind::Outer, c.label, None, None));
+                .push(blank(BoundaryKind::Outer, c.label, None, None, light));
             while let Some(&&(component, hole)) = holes.peek() {
                 if component != c.label {
                     break;
@@ -216,6 +220,7 @@ impl Tracer {
                     component,
                     Some(hole),
                     Some(outer),
+                    self.sweep.dark(hole),
                 ));
             }
         }
@@ -230,16 +235,9 @@ impl Tracer {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
             }
         }
-        // Each boundary encloses its own component's part and what the boundaries inside it
-        // enclose. Those come later in the list (a component's label follows the labels of
-        // the components around it), so one backward pass sums them up.
-        self.sweep.sweep(&self.fg, &self.bg);
-        for b in &mut self.boundaries {
-            b.sums = match (b.kind, b.hole) {
-                (BoundaryKind::Hole, Some(h)) => self.sweep.dark(h),
-                _ => self.sweep.light(b.component),
-            };
-        }
+        // What the boundaries inside a boundary enclose: they come later in the list (a
+        // component's label follows the labels of the components around it), so one backward
+        // pass sums them up.
         for i in (0..self.boundaries.len()).rev() {
             if let Some(p) = self.boundaries[i].parent {
                 let inner = self.boundaries[i].sums;
