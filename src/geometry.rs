@@ -184,7 +184,7 @@ impl LinkGeometry {
                 allowed: "must be between 1 and 64".into(),
             });
         }
-        if !(2..=360).contains(&p.checker_columns) || p.checker_columns % 2 != 0 {
+        if !(2..=360).contains(&p.checker_columns) || !p.checker_columns.is_multiple_of(2) {
             return Err(GeometryError {
                 name: "--checker-columns",
                 value: p.checker_columns.to_string(),

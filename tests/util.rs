@@ -122,12 +122,13 @@ pub fn crossing(
             prev = None;
             continue;
         };
-        if let Some((pt, pv)) = prev {
-            if (pv - level) * (v - level) <= 0.0 && pv != v {
-                let c = pt + (level - pv) / (v - pv) * (t - pt);
-                if best.is_none_or(|b: f64| c.abs() < b.abs()) {
-                    best = Some(c);
-                }
+        if let Some((pt, pv)) = prev
+            && (pv - level) * (v - level) <= 0.0
+            && pv != v
+        {
+            let c = pt + (level - pv) / (v - pv) * (t - pt);
+            if best.is_none_or(|b: f64| c.abs() < b.abs()) {
+                best = Some(c);
             }
         }
         prev = Some((t, v));

@@ -74,10 +74,10 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
         )
     })?;
     // 0 (or anything not a usable duration) waits for ever.
-    if let Ok(t) = Duration::try_from_secs_f64(a.timeout) {
-        if !t.is_zero() {
-            stream.set_read_timeout(Some(t))?;
-        }
+    if let Ok(t) = Duration::try_from_secs_f64(a.timeout)
+        && !t.is_zero()
+    {
+        stream.set_read_timeout(Some(t))?;
     }
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);

@@ -129,12 +129,12 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
                 if let Some(t) = &slot.truth {
                     writer.write_truth(t)?;
                 }
-                if let Some(p) = pipeline.as_mut() {
-                    if p.process(&slot).is_ok() {
-                        let line = std::str::from_utf8(p.json_line()).unwrap_or_default();
-                        writer.write_state(slot.seq, slot.host_ns, line.trim_end())?;
-                        states += 1;
-                    }
+                if let Some(p) = pipeline.as_mut()
+                    && p.process(&slot).is_ok()
+                {
+                    let line = std::str::from_utf8(p.json_line()).unwrap_or_default();
+                    writer.write_state(slot.seq, slot.host_ns, line.trim_end())?;
+                    states += 1;
                 }
                 n += 1;
                 span = Some((span.map_or(slot.arrived, |s| s.0), slot.arrived));

@@ -67,10 +67,10 @@ impl Notifier {
     }
 
     fn send(&self, states: &[sd_notify::NotifyState]) {
-        if self.enabled {
-            if let Err(e) = sd_notify::notify(false, states) {
-                tracing::warn!("sd_notify: {e}");
-            }
+        if self.enabled
+            && let Err(e) = sd_notify::notify(false, states)
+        {
+            tracing::warn!("sd_notify: {e}");
         }
     }
 }

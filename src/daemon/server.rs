@@ -600,10 +600,10 @@ impl Server {
         let mut limit_reached: Option<Instant> = None;
         self.limit = limit;
         loop {
-            if let Err(e) = self.poll.poll(&mut events, Some(tick)) {
-                if e.kind() != ErrorKind::Interrupted {
-                    return Err(e);
-                }
+            if let Err(e) = self.poll.poll(&mut events, Some(tick))
+                && e.kind() != ErrorKind::Interrupted
+            {
+                return Err(e);
             }
             for ev in events.iter() {
                 match ev.token() {
@@ -645,20 +645,20 @@ impl Server {
             if stop.load(Relaxed) {
                 break;
             }
-            if let Some(l) = limit {
-                if self.counters.states >= l {
-                    engine.shared.stop();
-                    let drained = self
-                        .clients
-                        .iter()
-                        .flatten()
-                        .all(|c| c.out.is_empty() || c.closed);
-                    if drained
-                        || limit_reached.get_or_insert_with(Instant::now).elapsed()
-                            > Duration::from_secs(2)
-                    {
-                        break;
-                    }
+            if let Some(l) = limit
+                && self.counters.states >= l
+            {
+                engine.shared.stop();
+                let drained = self
+                    .clients
+                    .iter()
+                    .flatten()
+                    .all(|c| c.out.is_empty() || c.closed);
+                if drained
+                    || limit_reached.get_or_insert_with(Instant::now).elapsed()
+                        > Duration::from_secs(2)
+                {
+                    break;
                 }
             }
         }

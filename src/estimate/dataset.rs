@@ -216,15 +216,15 @@ impl Dataset {
                         progress();
                     }
                     Item::Truth(t) => {
-                        if let Some((seq, eyes, third)) = pending.take() {
-                            if seq == t.seq {
-                                ds.frames.push(Observed {
-                                    eyes,
-                                    truth: *t,
-                                    file: fi,
-                                    third,
-                                });
-                            }
+                        if let Some((seq, eyes, third)) = pending.take()
+                            && seq == t.seq
+                        {
+                            ds.frames.push(Observed {
+                                eyes,
+                                truth: *t,
+                                file: fi,
+                                third,
+                            });
                         }
                     }
                     Item::State(_) => {}

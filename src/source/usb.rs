@@ -1264,10 +1264,10 @@ mod tests {
             );
             if !eof {
                 for tr in &mut t {
-                    if let Ok(h) = uvc::PayloadHeader::parse(tr) {
-                        if h.eof() {
-                            tr[1] &= !uvc::bits::EOF;
-                        }
+                    if let Ok(h) = uvc::PayloadHeader::parse(tr)
+                        && h.eof()
+                    {
+                        tr[1] &= !uvc::bits::EOF;
                     }
                 }
             }

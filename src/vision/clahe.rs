@@ -23,6 +23,9 @@ pub struct Clahe {
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
     hist: Vec<u32>,
+    /// Whether the CPU looks bytes up in registers (AVX-512 VBMI): then the blend reads the
+    /// four tiles' tables directly and needs no `quads`.
+    vbmi: bool,
 }
 
 impl Clahe {
@@ -47,6 +50,7 @@ impl Clahe {
             xa1: Vec::new(),
             quads: Vec::new(),
             hist: Vec::new(),
+            vbmi: has_vbmi(),
         }
     }
 
@@ -68,7 +72,7 @@ impl Clahe {
         let (tx, ty) = (self.tiles_x, self.tiles_y);
         // OpenCV pads both ways (by a whole tile row or column where a side divides evenly)
         // whenever either side does not divide by the grid.
-        let (lut_src, lut_w, lut_h) = if width % tx == 0 && height % ty == 0 {
+        let (lut_src, lut_w, lut_h) = if width.is_multiple_of(tx) && height.is_multiple_of(ty) {
             (src, width, height)
         } else {
             let (pw, ph) = (width + tx - width % tx, height + ty - height % ty);
@@ -175,15 +179,36 @@ impl Clahe {
                 _ => self.segments.push((x, x + 1, tx1, tx2)),
             }
         }
+        if self.vbmi {
+            for y in 0..height {
+                let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
+                let lut = |ty: usize, t: u32| -> &[u8; 256] {
+                    let k = (ty * tx + t as usize) * 256;
+                    self.luts[k..k + 256].try_into().expect("256 entries")
+                };
+                let (srow, drow) = (
+                    &src[y * width..(y + 1) * width],
+                    &mut dst[y * width..(y + 1) * width],
+                );
+                for &(a, b, t1, t2) in &self.segments {
+                    let tables = [lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2)];
+                    blend_tables(
+                        &mut drow[a..b],
+                        &srow[a..b],
+                        tables,
+                        &self.xa[a..b],
+                        &self.xa1[a..b],
+                        ya,
+                        ya1,
+                    );
+                }
+            }
+            return;
+        }
         self.quads.resize(self.segments.len() * 256, 0);
         let mut band = None;
         for y in 0..height {
-            let tyf = y as f32 * inv_th - 0.5;
-            let ty1f = tyf.floor();
-            let ya = tyf - ty1f;
-            let ya1 = 1.0 - ya;
-            let ty1 = (ty1f as isize).max(0) as usize;
-            let ty2 = ((ty1f as isize + 1) as usize).min(ty - 1);
+            let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
             if band != Some((ty1, ty2)) {
                 // A new band of rows: each column segment's four tables, interleaved into one
                 // word per level, so that a pixel takes one table read instead of four.
@@ -217,6 +242,170 @@ impl Clahe {
                     ya1,
                 );
             }
+        }
+    }
+}
+
+/// Row `y`'s two tile rows and their weights, as OpenCV computes them (in `f32`).
+#[inline]
+fn row_weights(y: usize, inv_th: f32, ty: usize) -> (usize, usize, f32, f32) {
+    let tyf = y as f32 * inv_th - 0.5;
+    let ty1f = tyf.floor();
+    let ya = tyf - ty1f;
+    let ty1 = (ty1f as isize).max(0) as usize;
+    let ty2 = ((ty1f as isize + 1) as usize).min(ty - 1);
+    (ty1, ty2, ya, 1.0 - ya)
+}
+
+/// Whether this CPU has AVX-512 with byte permutes (VBMI), for [`blend_tables`].
+fn has_vbmi() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512vbmi")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// Blends one row segment from its four tiles' tables (top-left, top-right, bottom-left,
+/// bottom-right), as [`blend`] does from their interleaved words: the same arithmetic, so the
+/// same bits. Only called where [`has_vbmi`] holds; elsewhere it is the portable loop.
+fn blend_tables(
+    dst: &mut [u8],
+    src: &[u8],
+    tables: [&[u8; 256]; 4],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_vbmi() {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has AVX-512 F, BW, VL and VBMI, checked on the line above.
+        unsafe {
+            return blend_vbmi(dst, src, tables, xa, xa1, ya, ya1);
+        }
+    }
+    blend_tables_body(dst, src, tables, xa, xa1, ya, ya1)
+}
+
+/// [`blend_tables`] without SIMD.
+fn blend_tables_body(
+    dst: &mut [u8],
+    src: &[u8],
+    tables: [&[u8; 256]; 4],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    let n = dst.len();
+    let (g, wa, wa1) = (&src[..n], &xa[..n], &xa1[..n]);
+    let [p, q, r, s] = tables;
+    for (k, d) in dst.iter_mut().enumerate() {
+        let v = usize::from(g[k]);
+        let (a, b, c, e) = (
+            f32::from(p[v]),
+            f32::from(q[v]),
+            f32::from(r[v]),
+            f32::from(s[v]),
+        );
+        let (xa, xa1) = (wa[k], wa1[k]);
+        let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
+        *d = round_half_even(res) as u8;
+    }
+}
+
+/// [`blend_tables`] with the tables in registers: 64 pixels' four entries each come from
+/// byte permutes (two per table, one per half of its 256 levels, chosen by the level's top
+/// bit), then the blend runs sixteen pixels to a vector in `f32`, multiplies and adds apart
+/// (no fused multiply-add), in [`blend_body`]'s order. The last chunk of a segment is masked,
+/// so no pixel is left to a scalar loop.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+#[allow(unsafe_code)]
+fn blend_vbmi(
+    dst: &mut [u8],
+    src: &[u8],
+    tables: [&[u8; 256]; 4],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+) {
+    use std::arch::x86_64::*;
+    let n = dst.len();
+    assert!(
+        src.len() == n && xa.len() == n && xa1.len() == n,
+        "segment lengths"
+    );
+    // SAFETY: every load and store is of lanes below `n` (the masks are cut at `n - x`), in
+    // slices of at least `n` elements (asserted above) or of 256 bytes (the tables); masked
+    // lanes are not read or written (AVX-512 fault suppression).
+    unsafe {
+        let quarter = |t: &[u8; 256], k: usize| _mm512_loadu_si512(t.as_ptr().add(64 * k).cast());
+        let tab = tables.map(|t| [quarter(t, 0), quarter(t, 1), quarter(t, 2), quarter(t, 3)]);
+        let (vya, vya1) = (_mm512_set1_ps(ya), _mm512_set1_ps(ya1));
+        let rounder = _mm512_set1_ps(ROUNDER);
+        let rounder_bits = _mm512_set1_epi32(ROUNDER.to_bits() as i32);
+        let mut x = 0;
+        while x < n {
+            let left = n - x;
+            let k64: __mmask64 = if left >= 64 { !0 } else { (1u64 << left) - 1 };
+            let idx = _mm512_maskz_loadu_epi8(k64, src.as_ptr().add(x).cast());
+            let upper = _mm512_movepi8_mask(idx);
+            let look = |q: &[__m512i; 4]| {
+                _mm512_mask_blend_epi8(
+                    upper,
+                    _mm512_permutex2var_epi8(q[0], idx, q[1]),
+                    _mm512_permutex2var_epi8(q[2], idx, q[3]),
+                )
+            };
+            let (a, b, c, e) = (look(&tab[0]), look(&tab[1]), look(&tab[2]), look(&tab[3]));
+            macro_rules! sixteen {
+                ($g:literal) => {
+                    if left > 16 * $g {
+                        let m = left - 16 * $g;
+                        let k16: __mmask16 = if m >= 16 { !0 } else { (1u16 << m) - 1 };
+                        let at = x + 16 * $g;
+                        let widen = |v: __m512i| {
+                            _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(
+                                _mm512_extracti32x4_epi32::<$g>(v),
+                            ))
+                        };
+                        let wa = _mm512_maskz_loadu_ps(k16, xa.as_ptr().add(at));
+                        let wa1 = _mm512_maskz_loadu_ps(k16, xa1.as_ptr().add(at));
+                        let top = _mm512_add_ps(
+                            _mm512_mul_ps(widen(a), wa1),
+                            _mm512_mul_ps(widen(b), wa),
+                        );
+                        let bottom = _mm512_add_ps(
+                            _mm512_mul_ps(widen(c), wa1),
+                            _mm512_mul_ps(widen(e), wa),
+                        );
+                        let res =
+                            _mm512_add_ps(_mm512_mul_ps(top, vya1), _mm512_mul_ps(bottom, vya));
+                        let level = _mm512_sub_epi32(
+                            _mm512_castps_si512(_mm512_add_ps(res, rounder)),
+                            rounder_bits,
+                        );
+                        _mm_mask_storeu_epi8(
+                            dst.as_mut_ptr().add(at).cast(),
+                            k16,
+                            _mm512_cvtepi32_epi8(level),
+                        );
+                    }
+                };
+            }
+            sixteen!(0);
+            sixteen!(1);
+            sixteen!(2);
+            sixteen!(3);
+            x += 64;
         }
     }
 }
@@ -375,6 +564,56 @@ mod tests {
             blend(&mut wide, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
             blend_body(&mut portable, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
             assert_eq!(wide, portable, "ya {ya}");
+        }
+    }
+
+    #[test]
+    fn tables_in_registers_blend_to_the_same_bits_as_interleaved_words() {
+        // Masked chunks at every length a segment can end on, and levels in both halves.
+        let mut rng = 0x2545_f491_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
+        let quad: [u32; 256] = std::array::from_fn(|v| {
+            u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])
+        });
+        let refs = [&tables[0], &tables[1], &tables[2], &tables[3]];
+        for n in [1, 15, 16, 17, 40, 63, 64, 65, 80, 130] {
+            let src: Vec<u8> = (0..n).map(|_| next() as u8).collect();
+            let xa: Vec<f32> = (0..n).map(|_| (next() % 1000) as f32 / 1000.0).collect();
+            let xa1: Vec<f32> = xa.iter().map(|a| 1.0 - a).collect();
+            for ya in [0.0f32, 0.3, 0.516_666_7, 1.0] {
+                let (mut wide, mut portable, mut words) =
+                    (vec![7u8; n], vec![0u8; n], vec![0u8; n]);
+                blend_tables(&mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya);
+                blend_tables_body(&mut portable, &src, refs, &xa, &xa1, ya, 1.0 - ya);
+                blend_body(&mut words, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
+                assert_eq!(wide, words, "n {n} ya {ya}");
+                assert_eq!(portable, words, "n {n} ya {ya}");
+            }
+        }
+    }
+
+    #[test]
+    fn both_blends_equalise_whole_images_alike() {
+        for (w, h) in [(640, 240), (203, 117), (9, 17)] {
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| ((i * 37 % 251) as u8 / 4).wrapping_add((i / w * 3) as u8))
+                .collect();
+            for clip in [0.0, 2.0, 40.0] {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                let mut registers = Clahe::new(clip, 8, 8);
+                registers.vbmi = has_vbmi();
+                registers.apply(&img, w, h, &mut a);
+                let mut words = Clahe::new(clip, 8, 8);
+                words.vbmi = false;
+                words.apply(&img, w, h, &mut b);
+                assert_eq!(a, b, "{w}x{h} clip {clip}");
+            }
         }
     }
 

@@ -402,15 +402,15 @@ impl Identifier {
         }
         // The ring just outside the chain, when it is cut by the border: the dark region the
         // starting light region sits in touches the edge, so only its inner edge is a boundary.
-        if offset > 0 {
-            if let Some(s) = start {
-                let ring = &mut rings[offset - 1];
-                ring.found = Found::Partial;
-                ring.inner_edge = poly(s);
-                self.edges[offset - 1][1] = Some(s);
-                let g = &fg[boundaries[s].component as usize - 1];
-                ring.gap = Features::of(&g.moments);
-            }
+        if offset > 0
+            && let Some(s) = start
+        {
+            let ring = &mut rings[offset - 1];
+            ring.found = Found::Partial;
+            ring.inner_edge = poly(s);
+            self.edges[offset - 1][1] = Some(s);
+            let g = &fg[boundaries[s].component as usize - 1];
+            ring.gap = Features::of(&g.moments);
         }
         // Cap markers: dark holes holding no light, of about the marker's size and not
         // elongated (a broken far ring leaves arcs), closest to where the markers sit at rest.

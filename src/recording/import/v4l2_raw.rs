@@ -97,7 +97,7 @@ impl V4l2Dump {
             let fits: Vec<_> = KNOWN_MODES
                 .iter()
                 .filter(|m| layout.is_none_or(|l| l == m.layout))
-                .filter(|m| len > 0 && len % m.frame_bytes() == 0)
+                .filter(|m| len > 0 && len.is_multiple_of(m.frame_bytes()))
                 .collect();
             let Some(m) = fits.first() else {
                 return Err(problem(format!(
