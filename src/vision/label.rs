@@ -201,7 +201,14 @@ impl Labeller {
                 }
             }
         }
-        self.label_bits(|y| &bits[y * n..(y + 1) * n], false, width, height, conn);
+        self.label_bits(
+            |y| &bits[y * n..(y + 1) * n],
+            false,
+            width,
+            height,
+            conn,
+            &mut (),
+        );
         self.scratch = bits;
         &self.components
     }
@@ -214,8 +221,22 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         let (w, h) = (image.width(), image.height());
-        self.label_bits(|y| image.row_bits(y), value == 0, w, h, conn);
+        self.label_bits(|y| image.row_bits(y), value == 0, w, h, conn, &mut ());
         &self.components
+    }
+
+    /// Labels the light pixels of a binary image, 8-connected, as [`Labeller::label_binary`]
+    /// does, and tells `pairs` each pair of touching runs it joins on the way.
+    pub(crate) fn label_light_pairs(&mut self, image: &BinaryImage, pairs: &mut impl Pairs) {
+        let (w, h) = (image.width(), image.height());
+        self.label_bits(
+            |y| image.row_bits(y),
+            false,
+            w,
+            h,
+            Connectivity::Eight,
+            pairs,
+        );
     }
 
     /// Labels the complement of what `fg` labelled last: its runs are the gaps between
@@ -227,7 +248,7 @@ impl Labeller {
             row_start: &fg.row_start,
             width: fg.width as u32,
         };
-        self.label_rows(&mut gaps, fg.width, fg.height, conn);
+        self.label_rows(&mut gaps, fg.width, fg.height, conn, &mut ());
         &self.components
     }
 
@@ -239,20 +260,22 @@ impl Labeller {
         width: usize,
         height: usize,
         conn: Connectivity,
+        pairs: &mut impl Pairs,
     ) {
         let mut edges = std::mem::take(&mut self.edges);
         let mut rows = BitRows::new(row, invert, width, &mut edges);
-        self.label_rows(&mut rows, width, height, conn);
+        self.label_rows(&mut rows, width, height, conn, pairs);
         self.edges = edges;
     }
 
-    /// Labels the runs `src` gives, row by row.
+    /// Labels the runs `src` gives, row by row, telling `pairs` each pair of touching runs.
     fn label_rows(
         &mut self,
         src: &mut impl RowRuns,
         width: usize,
         height: usize,
         conn: Connectivity,
+        pairs: &mut impl Pairs,
     ) {
         self.width = width;
         self.height = height;
@@ -284,6 +307,7 @@ impl Labeller {
             let edge_row = yu == 0 || yu == last_y;
             let here = runs.len();
             row_start.push(here as u32);
+            pairs.row(y, here);
             let mut j = above.start;
             src.for_each_run(y, |x0, x1| {
                 // Runs above that touch [x0 - reach, x1 + reach].
@@ -293,6 +317,7 @@ impl Labeller {
                 let mut label = u32::MAX;
                 let mut k = j;
                 while k < above.end && runs[k].x0 <= x1 + reach {
+                    pairs.pair(k, runs[k].x0, runs[k].x1, runs.len(), x0, x1);
                     let r = find(&mut parent, runs[k].label);
                     label = if label == u32::MAX {
                         r
@@ -374,11 +399,6 @@ impl Labeller {
         &self.components
     }
 
-    /// The rows of the last call.
-    pub(crate) fn height(&self) -> usize {
-        self.height
-    }
-
     /// The row width of the last call.
     pub(crate) fn width(&self) -> usize {
         self.width
@@ -405,6 +425,26 @@ impl Labeller {
     pub(crate) fn label_of_run(&self, index: usize) -> u32 {
         self.label_of(&self.runs[index])
     }
+}
+
+/// What a labelling tells of the runs it joins, as it goes: row by row, and in each row, for
+/// each run left to right, every run of the row above that touches it, left to right. Runs are
+/// named by their index among all runs of the labelling (rows in order), as
+/// [`Labeller::label_of_run`] takes them once it is done.
+pub(crate) trait Pairs {
+    /// Row `y`'s runs start at index `first`.
+    fn row(&mut self, y: usize, first: usize);
+    /// The run `[a0, a1]` at index `above`, in the row above, touches the run `[b0, b1]` at
+    /// index `here`.
+    fn pair(&mut self, above: usize, a0: u32, a1: u32, here: usize, b0: u32, b1: u32);
+}
+
+/// Nothing to tell.
+impl Pairs for () {
+    #[inline(always)]
+    fn row(&mut self, _: usize, _: usize) {}
+    #[inline(always)]
+    fn pair(&mut self, _: usize, _: u32, _: u32, _: usize, _: u32, _: u32) {}
 }
 
 /// Where a labelling's runs come from: `for_each_run(y, f)` calls `f(x0, x1)` for each run of

@@ -31,8 +31,11 @@
 //! one shares the top run and touches it only diagonally, and the piece is the triangle under
 //! the shared corner).
 
-use super::label::Labeller;
+use super::label::{Labeller, Pairs};
 use super::moments::PolygonSums;
+
+/// No dark piece (the first quadrilateral of a strip has none west of it).
+const NO_PIECE: u32 = u32::MAX;
 
 /// One light quadrilateral of a strip, and the dark piece west of it.
 #[derive(Debug, Clone, Copy)]
@@ -40,21 +43,44 @@ struct Quad {
     /// Top x and lean (`-1, 0, 1`) of its west and east sides.
     west: (i32, i32),
     east: (i32, i32),
-    /// Its light label's accumulator, and the dark piece's (0 for none).
-    light: u32,
+    /// Its bottom run, by index among the light labelling's runs.
+    run: u32,
+    /// The gap the dark piece west of it holds: twice its index among its row's gaps after
+    /// runs, plus one for the bottom row; [`NO_PIECE`] for none.
     piece: u32,
+}
+
+/// The last quadrilateral of the strip being paired: its east side's top x, whether its top
+/// run ends there, and the indices of its top and bottom runs in their rows.
+#[derive(Debug, Clone, Copy)]
+struct East {
+    top_x: i32,
+    ends: bool,
+    top: usize,
+    bottom: usize,
 }
 
 /// The sums of each light and each dark component's part of the enclosed regions, with the
 /// buffers kept between frames.
+///
+/// Two steps: [`Labeller::label_light_pairs`] hands every pair of touching light runs to the
+/// sweep as it joins them ([`Pairs`]), which makes them quadrilaterals and notes which gap each
+/// dark piece between them is; once the dark labelling is done too, [`PolygonSweep::sum`] adds
+/// them up by label. So the runs are paired once, by the labelling, not again here.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct PolygonSweep {
     /// Per light label (from 1), then per dark label (from `dark`, which is one past the last
     /// light label), its sums; index 0 is a sink for sides with nothing on one hand.
     sums: Vec<PolygonSums>,
     dark: usize,
-    /// The current strip's quadrilaterals.
+    /// Every strip's quadrilaterals, strip after strip.
     quads: Vec<Quad>,
+    /// Where row `y`'s quadrilaterals (the strip from row `y - 1` to row `y`) start in `quads`.
+    strips: Vec<u32>,
+    /// The first run of the row above and of the row being paired, by index.
+    top_first: usize,
+    bottom_first: usize,
+    east: Option<East>,
     /// The sums west of each side in the strip from row 0 to row 1, by lean then top x, for
     /// rows of the last sweep's width (the same side lower down has them moved down,
     /// [`PolygonSums::down`]).
@@ -64,21 +90,27 @@ pub(crate) struct PolygonSweep {
 }
 
 impl PolygonSweep {
-    /// Reserves room for `components` labels of each kind and rows of `width` pixels.
-    pub(crate) fn reserve(&mut self, components: usize, width: usize) {
+    /// Reserves room for `components` labels of each kind and images of `width x height`.
+    pub(crate) fn reserve(&mut self, components: usize, width: usize, height: usize) {
         self.sums.reserve(2 * components + 2);
-        // A pair of runs per run of either row, at most.
-        self.quads.reserve(width + 2);
+        // A run pair every 16 pixels, a noisy frame's; more grows the buffer once.
+        self.quads.reserve(width * height / 16);
+        self.strips.reserve(height);
     }
 
-    /// Sums the parts of light components of `fg` (8-connected) and dark components of `bg`,
-    /// which must be [`Labeller::label_gaps`] of `fg` (4-connected): the gaps after `fg`'s runs
-    /// are found by index.
-    ///
-    /// Each strip is done in two passes: the run pairs give its quadrilaterals and which dark
-    /// component each piece between them belongs to, then a loop of arithmetic alone (without
-    /// the pairing's branches and state) sums them.
-    pub(crate) fn sweep(&mut self, fg: &Labeller, bg: &Labeller) {
+    /// Forgets the last image's pairs, before [`Labeller::label_light_pairs`] hands over the
+    /// next one's.
+    pub(crate) fn begin(&mut self) {
+        self.quads.clear();
+        self.strips.clear();
+        self.east = None;
+    }
+
+    /// Sums the parts of light components of `fg`, whose pairs were handed over since
+    /// [`PolygonSweep::begin`] (8-connected), and of dark components of `bg`, which must be
+    /// [`Labeller::label_gaps`] of `fg` (4-connected): the gaps after `fg`'s runs are found by
+    /// index.
+    pub(crate) fn sum(&mut self, fg: &Labeller, bg: &Labeller) {
         let width = fg.width();
         if self.west.len() != 3 * width {
             self.west.clear();
@@ -94,55 +126,38 @@ impl PolygonSweep {
             PolygonSums::default(),
         );
         let dark = self.dark as u32;
-        for y in 1..fg.height() {
-            let (top, bottom) = (fg.row_runs(y - 1), fg.row_runs(y));
-            let (Some(t0), Some(b0)) = (top.first(), bottom.first()) else {
+        let end = self.quads.len() as u32;
+        for y in 1..self.strips.len() {
+            let (s, e) = (
+                self.strips[y] as usize,
+                self.strips.get(y + 1).copied().unwrap_or(end) as usize,
+            );
+            if s == e {
                 continue;
-            };
-            // The gap after a row's run `k` is that row's gap `k`, or `k + 1` when the row
-            // starts with a gap.
-            let top_gaps = bg.row_start(y - 1) + usize::from(t0.x0 > 0);
-            let bottom_gaps = bg.row_start(y) + usize::from(b0.x0 > 0);
-            self.quads.clear();
-            let mut j = 0;
-            // The last quadrilateral's east side: its top x, whether its top run ends there,
-            // and its top and bottom runs.
-            let mut east: Option<(i32, bool, usize, usize)> = None;
-            for (bi, b) in bottom.iter().enumerate() {
-                let (b0, b1) = (b.x0 as i32, b.x1 as i32);
-                while j < top.len() && top[j].x1 as i32 + 1 < b0 {
-                    j += 1;
-                }
-                let light = fg.label_of(b);
-                for (k, a) in top.iter().enumerate().skip(j) {
-                    let (a0, a1) = (a.x0 as i32, a.x1 as i32);
-                    if a0 > b1 + 1 {
-                        break;
-                    }
-                    let (tl, bl) = (a0.max(b0 - 1), b0.max(a0 - 1));
-                    let (tr, br) = (a1.min(b1 + 1), b1.min(a1 + 1));
-                    // The dark piece since the last quadrilateral (see the module's notes).
-                    let piece = match east {
-                        Some((etr, ends, ek, ebi)) => {
-                            let gap = if ends && tl - etr >= 2 {
-                                top_gaps + ek
-                            } else {
-                                bottom_gaps + ebi
-                            };
-                            dark + bg.label_of_run(gap)
-                        }
-                        None => 0,
-                    };
-                    self.quads.push(Quad {
-                        west: (tl, bl - tl),
-                        east: (tr, br - tr),
-                        light,
-                        piece,
-                    });
-                    east = Some((tr, tr == a1, k, bi));
-                }
             }
-            sum_strip(&mut self.sums, &self.quads, &self.west, width, y as i64 - 1);
+            // A strip with a pair has a run in each row. The gap after a row's run `k` is
+            // that row's gap `k`, or `k + 1` when the row starts with a gap.
+            let gaps = [
+                bg.row_start(y - 1) + usize::from(fg.row_runs(y - 1)[0].x0 > 0),
+                bg.row_start(y) + usize::from(fg.row_runs(y)[0].x0 > 0),
+            ];
+            let label = |q: &Quad| {
+                let piece = if q.piece == NO_PIECE {
+                    0
+                } else {
+                    let gap = gaps[(q.piece & 1) as usize] + (q.piece >> 1) as usize;
+                    dark + bg.label_of_run(gap)
+                };
+                (fg.label_of_run(q.run as usize), piece)
+            };
+            sum_strip(
+                &mut self.sums,
+                &self.quads[s..e],
+                label,
+                &self.west,
+                width,
+                y as i64 - 1,
+            );
         }
     }
 
@@ -157,12 +172,50 @@ impl PolygonSweep {
     }
 }
 
+impl Pairs for PolygonSweep {
+    #[inline(always)]
+    fn row(&mut self, _: usize, first: usize) {
+        self.strips.push(self.quads.len() as u32);
+        self.top_first = self.bottom_first;
+        self.bottom_first = first;
+        self.east = None;
+    }
+
+    /// The pair `[a0, a1]` over `[b0, b1]` as a quadrilateral, and which gap the dark piece
+    /// since the last one holds (see the module's notes).
+    #[inline(always)]
+    fn pair(&mut self, above: usize, a0: u32, a1: u32, here: usize, b0: u32, b1: u32) {
+        let (a0, a1, b0, b1) = (a0 as i32, a1 as i32, b0 as i32, b1 as i32);
+        let (tl, bl) = (a0.max(b0 - 1), b0.max(a0 - 1));
+        let (tr, br) = (a1.min(b1 + 1), b1.min(a1 + 1));
+        let piece = match self.east {
+            Some(e) if e.ends && tl - e.top_x >= 2 => (e.top as u32) << 1,
+            Some(e) => (e.bottom as u32) << 1 | 1,
+            None => NO_PIECE,
+        };
+        self.quads.push(Quad {
+            west: (tl, bl - tl),
+            east: (tr, br - tr),
+            run: here as u32,
+            piece,
+        });
+        self.east = Some(East {
+            top_x: tr,
+            ends: tr == a1,
+            top: above - self.top_first,
+            bottom: here - self.bottom_first,
+        });
+    }
+}
+
 /// Adds each quadrilateral of the strip from row `y0` to `y0 + 1`, and the dark piece west of
-/// it, to their accumulators, with `west` the table of [`PolygonSweep::west`].
+/// it, to their accumulators (`label` gives a quadrilateral's light and its piece's, 0 for
+/// none), with `west` the table of [`PolygonSweep::west`].
 #[inline]
 fn sum_strip(
     sums: &mut [PolygonSums],
     quads: &[Quad],
+    label: impl Fn(&Quad) -> (u32, u32),
     west: &[PolygonSums],
     width: usize,
     y0: i64,
@@ -171,10 +224,11 @@ fn sum_strip(
     // The first quadrilateral's piece is the sink's, so what it takes away is moot.
     let mut last_east = PolygonSums::default();
     for q in quads {
+        let (light, piece) = label(q);
         let (w, e) = (side(q.west), side(q.east));
         // Moving down is linear: the differences are moved, not each side.
-        sums[q.light as usize].add(&e.minus(&w).down(y0));
-        sums[q.piece as usize].add(&w.minus(&last_east).down(y0));
+        sums[light as usize].add(&e.minus(&w).down(y0));
+        sums[piece as usize].add(&w.minus(&last_east).down(y0));
         last_east = e;
     }
 }

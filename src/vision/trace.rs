@@ -116,7 +116,7 @@ impl Tracer {
         // A run starts at most every other pixel; components and holes are fewer than boundaries.
         self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
         self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
-        self.sweep.reserve(boundaries, width);
+        self.sweep.reserve(boundaries, width, height);
         // Either lane may end up with nearly all of an image's points.
         for p in &mut self.points {
             p.reserve(points);
@@ -154,7 +154,9 @@ impl Tracer {
     pub fn find(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.boundaries.clear();
         self.starts.clear();
-        self.fg.label_binary(bin, 1, Connectivity::Eight);
+        // The light labelling hands the sweep every pair of touching runs as it joins them.
+        self.sweep.begin();
+        self.fg.label_light_pairs(bin, &mut self.sweep);
         self.bg.label_gaps(&self.fg, Connectivity::Four);
         // Holes: background components clear of the border, grouped by the component around
         // them. The pixel west of a hole's first pixel is foreground (a background one would
@@ -188,7 +190,7 @@ impl Tracer {
         self.outer_of.clear();
         // Each boundary starts with its own component's part of what it encloses; what the
         // boundaries inside it enclose is added below.
-        self.sweep.sweep(&self.fg, &self.bg);
+        self.sweep.sum(&self.fg, &self.bg);
         let blank = |kind, component, hole, parent, sums| Boundary {
             kind,
             component,
