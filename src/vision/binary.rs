@@ -74,12 +74,23 @@ impl BinaryImage {
     pub fn threshold(&mut self, src: &[u8], width: usize, height: usize, threshold: u8) {
         assert_eq!(src.len(), width * height, "image size");
         self.shape(width, height);
+        let n = words_per_row(width);
+        let stride = self.stride();
         for y in 0..height {
             let s = &src[y * width..(y + 1) * width];
-            for (d, &v) in self.row_mut(y).iter_mut().zip(s) {
+            let at = stride * (y + 1) + 1;
+            let (row, bits) = (
+                &mut self.data[at..at + width],
+                &mut self.bits[y * n..(y + 1) * n],
+            );
+            // Whole words in one go: each comparison gives the row's bytes and its bits.
+            let done = threshold_words(s, threshold, row, bits);
+            for (d, &v) in row[done..].iter_mut().zip(&s[done..]) {
                 *d = u8::from(v > threshold);
             }
-            self.pack_row(y);
+            if done < width {
+                self.pack_row(y);
+            }
         }
     }
 
@@ -183,6 +194,46 @@ fn pack64(bytes: &[u8; 64]) -> u64 {
     w
 }
 
+/// Sets the bytes of the first `64 * k` pixels of a row (`k` as many whole words as the row
+/// has) to `src > threshold`, and their bit words, from one comparison per sixteen pixels (SSE2:
+/// `v > t` is `max(v, t + 1) == v`, its mask stored as bytes and `pmovmskb`ed to bits). Returns
+/// how many pixels it did; the rest is the caller's.
+#[cfg(target_arch = "x86_64")]
+fn threshold_words(src: &[u8], threshold: u8, row: &mut [u8], bits: &mut [u64]) -> usize {
+    use safe_arch::{
+        bitand_m128i, cmp_eq_mask_i8_m128i, load_unaligned_m128i, max_u8_m128i, move_mask_i8_m128i,
+        set_splat_i8_m128i, store_unaligned_m128i,
+    };
+    // Nothing is above 255; the caller's loop does that image (all background).
+    let Some(above) = threshold.checked_add(1) else {
+        return 0;
+    };
+    let (t, one) = (set_splat_i8_m128i(above as i8), set_splat_i8_m128i(1));
+    let mut done = 0;
+    for ((s, d), word) in src
+        .chunks_exact(64)
+        .zip(row.chunks_exact_mut(64))
+        .zip(bits.iter_mut())
+    {
+        let mut w = 0u64;
+        for (k, (s, d)) in s.chunks_exact(16).zip(d.chunks_exact_mut(16)).enumerate() {
+            let v = load_unaligned_m128i(s.try_into().expect("16 bytes"));
+            let light = cmp_eq_mask_i8_m128i(max_u8_m128i(v, t), v);
+            store_unaligned_m128i(d.try_into().expect("16 bytes"), bitand_m128i(light, one));
+            w |= u64::from(move_mask_i8_m128i(light) as u16) << (16 * k);
+        }
+        *word = w;
+        done += 64;
+    }
+    done
+}
+
+/// No SIMD path elsewhere: the caller's loop and [`BinaryImage::pack_row`] do the row.
+#[cfg(not(target_arch = "x86_64"))]
+fn threshold_words(_src: &[u8], _threshold: u8, _row: &mut [u8], _bits: &mut [u64]) -> usize {
+    0
+}
+
 /// [`pack64`] without SIMD: eight bytes per multiply.
 #[cfg(not(target_arch = "x86_64"))]
 #[inline]
@@ -224,6 +275,38 @@ mod tests {
         for x in 0..192 {
             let want = x < 130 && row[x] == 1;
             assert_eq!((bits[x / 64] >> (x % 64)) & 1 == 1, want, "x {x}");
+        }
+    }
+
+    #[test]
+    fn thresholding_a_word_at_a_time_gives_each_pixel_its_own_comparison() {
+        // Whole words, a partial last word and rows shorter than a word; thresholds at both
+        // ends of the range (255: nothing is above it).
+        let mut rng = 0x1234_5678_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let mut b = BinaryImage::new();
+        for (w, h) in [(640, 3), (130, 2), (64, 2), (63, 2), (1, 1)] {
+            let src: Vec<u8> = (0..w * h).map(|_| next() as u8).collect();
+            for t in [0u8, 1, 127, 128, 200, 254, 255] {
+                b.threshold(&src, w, h, t);
+                for y in 0..h {
+                    let want: Vec<u8> = src[y * w..(y + 1) * w]
+                        .iter()
+                        .map(|&v| u8::from(v > t))
+                        .collect();
+                    assert_eq!(b.row(y), &want[..], "{w}x{h} threshold {t} row {y}");
+                    let bits = b.row_bits(y);
+                    for x in 0..bits.len() * 64 {
+                        let set = (bits[x / 64] >> (x % 64)) & 1 == 1;
+                        assert_eq!(set, x < w && want[x] == 1, "{w}x{h} threshold {t} x {x}");
+                    }
+                }
+            }
         }
     }
 
