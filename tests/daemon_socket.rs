@@ -588,7 +588,11 @@ fn scripted_server(sock: &Path, lines: &'static [&'static str]) -> std::thread::
         let mut request = String::new();
         BufReader::new(stream).read_line(&mut request).unwrap();
         for l in lines {
-            w.write_all(format!("{l}\n").as_bytes()).unwrap();
+            // A client that has read what it wanted may be gone before the rest is written
+            // (the "never read" line after a STOPPING status): a broken pipe here is its exit.
+            if w.write_all(format!("{l}\n").as_bytes()).is_err() {
+                break;
+            }
         }
         request
     })
