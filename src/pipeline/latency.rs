@@ -2,6 +2,7 @@
 
 use hdrhistogram::Histogram;
 use serde::Serialize;
+use serde::ser::{SerializeStruct, Serializer};
 use std::time::Duration;
 
 /// Largest latency a histogram resolves (longer ones are clamped to it), nanoseconds.
@@ -21,8 +22,9 @@ impl Default for Latency {
     }
 }
 
-/// Percentiles of a histogram, microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+/// Percentiles of a histogram, microseconds. In JSON, a histogram without samples has `count`
+/// 0 and `null` for every statistic (a latency of 0 would be a measurement).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Percentiles {
     /// Samples.
     pub count: u64,
@@ -38,6 +40,21 @@ pub struct Percentiles {
     pub max: f64,
     /// Mean.
     pub mean: f64,
+}
+
+impl Serialize for Percentiles {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let measured = |v: f64| (self.count > 0).then_some(v);
+        let mut m = s.serialize_struct("Percentiles", 7)?;
+        m.serialize_field("count", &self.count)?;
+        m.serialize_field("p50", &measured(self.p50))?;
+        m.serialize_field("p90", &measured(self.p90))?;
+        m.serialize_field("p99", &measured(self.p99))?;
+        m.serialize_field("p999", &measured(self.p999))?;
+        m.serialize_field("max", &measured(self.max))?;
+        m.serialize_field("mean", &measured(self.mean))?;
+        m.end()
+    }
 }
 
 /// Latency against percentile, as HdrHistogram's plots draw it: `(nines, microseconds)` with
@@ -218,6 +235,23 @@ impl Serialize for LatencyReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_histogram_without_samples_gives_null_statistics_not_zeros() {
+        let mut l = Latency::default();
+        let empty = serde_json::to_value(l.percentiles()).unwrap();
+        assert_eq!(empty["count"], 0);
+        for k in ["p50", "p90", "p99", "p999", "max", "mean"] {
+            assert!(empty[k].is_null(), "{k}: {}", empty[k]);
+        }
+        l.record(Duration::from_micros(250));
+        let one = serde_json::to_value(l.percentiles()).unwrap();
+        assert_eq!(one["count"], 1);
+        for k in ["p50", "p90", "p99", "p999", "max", "mean"] {
+            let v = one[k].as_f64().unwrap();
+            assert!((v - 250.0).abs() < 0.5, "{k}: {v}");
+        }
+    }
 
     #[test]
     fn the_percentile_curve_of_uniform_samples_follows_their_quantiles() {
