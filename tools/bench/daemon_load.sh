@@ -5,8 +5,9 @@
 # arrival to the state written to each client's socket; drops), its peak resident memory, and
 # how many states each client received.
 #
-# Usage: [WAIT=park|spin] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
-# WAIT sets the daemon's pipeline.wait (default park). RT runs the daemon under SCHED_FIFO at
+# Usage: [WAIT=park|spin] [PARALLEL_EYES=true|false] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+# WAIT sets the daemon's pipeline.wait (default park), PARALLEL_EYES its pipeline.parallel_eyes
+# (default false). RT runs the daemon under SCHED_FIFO at
 # that priority (`chrt -f`, which needs root or CAP_SYS_NICE), as the service unit's
 # CPUSchedulingPolicy=fifo would; the clients stay at normal priority.
 set -euo pipefail
@@ -15,6 +16,7 @@ clients=${1:-16}
 seconds=${2:-20}
 rec=${3:-recordings/stereo-multi.mcap}
 wait_mode=${WAIT:-park}
+parallel_eyes=${PARALLEL_EYES:-false}
 rt=()
 if [[ -n ${RT:-} ]]; then rt=(chrt -f "$RT"); fi
 bin=target/release/inflink
@@ -31,6 +33,7 @@ loop = true
 path = "$sock"
 [pipeline]
 wait = "$wait_mode"
+parallel_eyes = $parallel_eyes
 TOML
 "${rt[@]}" "$bin" serve --config "$dir/inflink.toml" 2>"$dir/serve.log" &
 daemon=$!
