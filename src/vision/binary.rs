@@ -282,13 +282,7 @@ mod tests {
     fn thresholding_a_word_at_a_time_gives_each_pixel_its_own_comparison() {
         // Whole words, a partial last word and rows shorter than a word; thresholds at both
         // ends of the range (255: nothing is above it).
-        let mut rng = 0x1234_5678_u32;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            rng
-        };
+        let mut next = crate::vision::test_image::xorshift(0x1234_5678_u32);
         let mut b = BinaryImage::new();
         for (w, h) in [(640, 3), (130, 2), (64, 2), (63, 2), (1, 1)] {
             let src: Vec<u8> = (0..w * h).map(|_| next() as u8).collect();

@@ -303,19 +303,36 @@ fn blend_tables_body(
     ya: f32,
     ya1: f32,
 ) {
+    let [p, q, r, s] = tables;
+    blend_levels(dst, src, xa, xa1, ya, ya1, |v| {
+        let v = usize::from(v);
+        [p[v], q[v], r[v], s[v]]
+    })
+}
+
+/// The blend of one row segment, each pixel's four tiles' entries for its level from
+/// `entries` (top-left, top-right, bottom-left, bottom-right), weighted as OpenCV's
+/// `CLAHE_Interpolation_Body` does in `f32`: the one statement of the arithmetic that every
+/// variant must match bit for bit.
+#[inline(always)]
+fn blend_levels(
+    dst: &mut [u8],
+    src: &[u8],
+    xa: &[f32],
+    xa1: &[f32],
+    ya: f32,
+    ya1: f32,
+    entries: impl Fn(u8) -> [u8; 4],
+) {
+    // Equal lengths, stated, so the loop runs without bounds checks and the compiler turns it
+    // into vector arithmetic.
     let n = dst.len();
     let (g, wa, wa1) = (&src[..n], &xa[..n], &xa1[..n]);
-    let [p, q, r, s] = tables;
     for (k, d) in dst.iter_mut().enumerate() {
-        let v = usize::from(g[k]);
-        let (a, b, c, e) = (
-            f32::from(p[v]),
-            f32::from(q[v]),
-            f32::from(r[v]),
-            f32::from(s[v]),
-        );
+        let [a, b, c, e] = entries(g[k]).map(f32::from);
         let (xa, xa1) = (wa[k], wa1[k]);
         let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
+        // A blend of table entries lies in [0, 255]: no saturation needed.
         *d = round_half_even(res) as u8;
     }
 }
@@ -463,23 +480,9 @@ fn blend_body(
     ya: f32,
     ya1: f32,
 ) {
-    // Equal lengths, stated, so the loop runs without bounds checks and the compiler turns it
-    // into vector arithmetic.
-    let n = dst.len();
-    let (g, wa, wa1) = (&src[..n], &xa[..n], &xa1[..n]);
-    for (k, d) in dst.iter_mut().enumerate() {
-        let w = quad[usize::from(g[k])];
-        let (a, b, c, e) = (
-            (w & 0xff) as f32,
-            ((w >> 8) & 0xff) as f32,
-            ((w >> 16) & 0xff) as f32,
-            (w >> 24) as f32,
-        );
-        let (xa, xa1) = (wa[k], wa1[k]);
-        let res = (a * xa1 + b * xa) * ya1 + (c * xa1 + e * xa) * ya;
-        // A blend of table entries lies in [0, 255]: no saturation needed.
-        *d = round_half_even(res) as u8;
-    }
+    blend_levels(dst, src, xa, xa1, ya, ya1, |v| {
+        quad[usize::from(v)].to_le_bytes()
+    })
 }
 
 /// 2^23: an `f32` this large has no fraction bits.
@@ -547,13 +550,7 @@ mod tests {
     fn every_instruction_set_blends_to_the_same_bits() {
         // `blend` takes the widest variant this CPU has; the portable body must agree with it
         // bit for bit, or another machine would equalise differently.
-        let mut rng = 0x9e37_79b9_u32;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            rng
-        };
+        let mut next = crate::vision::test_image::xorshift(0x9e37_79b9_u32);
         let quad: [u32; 256] = std::array::from_fn(|_| next());
         let n = 203;
         let src: Vec<u8> = (0..n).map(|_| next() as u8).collect();
@@ -570,13 +567,7 @@ mod tests {
     #[test]
     fn tables_in_registers_blend_to_the_same_bits_as_interleaved_words() {
         // Masked chunks at every length a segment can end on, and levels in both halves.
-        let mut rng = 0x2545_f491_u32;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            rng
-        };
+        let mut next = crate::vision::test_image::xorshift(0x2545_f491_u32);
         let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
         let quad: [u32; 256] = std::array::from_fn(|v| {
             u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])

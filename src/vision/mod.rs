@@ -31,7 +31,7 @@ pub use moments::{Moments, Principal, ThirdMoments};
 pub use otsu::{histogram, otsu_threshold};
 pub use trace::{Boundary, BoundaryKind, Tracer};
 
-/// Binary test images drawn as text.
+/// Binary test images drawn as text, and test noise.
 #[cfg(test)]
 mod test_image {
     /// `#` is foreground (1), anything else background (0); returns pixels, width, height.
@@ -44,5 +44,15 @@ mod test_image {
             w,
             rows.len(),
         )
+    }
+
+    /// A xorshift32 generator from `seed` (not 0): repeatable noise for tests.
+    pub fn xorshift(mut seed: u32) -> impl FnMut() -> u32 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed
+        }
     }
 }
