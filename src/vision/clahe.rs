@@ -182,16 +182,12 @@ impl Clahe {
         if self.vbmi {
             for y in 0..height {
                 let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
-                let lut = |ty: usize, t: u32| -> &[u8; 256] {
-                    let k = (ty * tx + t as usize) * 256;
-                    self.luts[k..k + 256].try_into().expect("256 entries")
-                };
                 let (srow, drow) = (
                     &src[y * width..(y + 1) * width],
                     &mut dst[y * width..(y + 1) * width],
                 );
                 for &(a, b, t1, t2) in &self.segments {
-                    let tables = [lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2)];
+                    let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
                     blend_tables(
                         &mut drow[a..b],
                         &srow[a..b],
@@ -213,14 +209,10 @@ impl Clahe {
                 // A new band of rows: each column segment's four tables, interleaved into one
                 // word per level, so that a pixel takes one table read instead of four.
                 band = Some((ty1, ty2));
-                let lut = |ty: usize, t: u32| -> &[u8; 256] {
-                    let k = (ty * tx + t as usize) * 256;
-                    self.luts[k..k + 256].try_into().expect("256 entries")
-                };
                 for (&(_, _, t1, t2), quad) in
                     self.segments.iter().zip(self.quads.chunks_exact_mut(256))
                 {
-                    let (p, q, r, s) = (lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2));
+                    let [p, q, r, s] = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
                     for (v, o) in quad.iter_mut().enumerate() {
                         *o = u32::from_le_bytes([p[v], q[v], r[v], s[v]]);
                     }
@@ -244,6 +236,22 @@ impl Clahe {
             }
         }
     }
+}
+
+/// The tables of the four tiles a pixel between tile rows `ty1`, `ty2` and tile columns `t1`,
+/// `t2` blends (top-left, top-right, bottom-left, bottom-right), from the grid's `luts` with
+/// `tx` tiles a row.
+fn tile_tables(
+    luts: &[u8],
+    tx: usize,
+    (ty1, ty2): (usize, usize),
+    (t1, t2): (u32, u32),
+) -> [&[u8; 256]; 4] {
+    let lut = |ty: usize, t: u32| -> &[u8; 256] {
+        let k = (ty * tx + t as usize) * 256;
+        luts[k..k + 256].try_into().expect("256 entries")
+    };
+    [lut(ty1, t1), lut(ty1, t2), lut(ty2, t1), lut(ty2, t2)]
 }
 
 /// Row `y`'s two tile rows and their weights, as OpenCV computes them (in `f32`).
