@@ -179,35 +179,16 @@ impl Clahe {
                 _ => self.segments.push((x, x + 1, tx1, tx2)),
             }
         }
-        if self.vbmi {
-            for y in 0..height {
-                let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
-                let (srow, drow) = (
-                    &src[y * width..(y + 1) * width],
-                    &mut dst[y * width..(y + 1) * width],
-                );
-                for &(a, b, t1, t2) in &self.segments {
-                    let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
-                    blend_tables(
-                        &mut drow[a..b],
-                        &srow[a..b],
-                        tables,
-                        &self.xa[a..b],
-                        &self.xa1[a..b],
-                        ya,
-                        ya1,
-                    );
-                }
-            }
-            return;
+        // With VBMI the blend reads the four tiles' tables directly; otherwise each band of
+        // rows gets each column segment's four tables interleaved into one word per level, so
+        // that a pixel takes one table read instead of four.
+        if !self.vbmi {
+            self.quads.resize(self.segments.len() * 256, 0);
         }
-        self.quads.resize(self.segments.len() * 256, 0);
         let mut band = None;
         for y in 0..height {
             let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
-            if band != Some((ty1, ty2)) {
-                // A new band of rows: each column segment's four tables, interleaved into one
-                // word per level, so that a pixel takes one table read instead of four.
+            if !self.vbmi && band != Some((ty1, ty2)) {
                 band = Some((ty1, ty2));
                 for (&(_, _, t1, t2), quad) in
                     self.segments.iter().zip(self.quads.chunks_exact_mut(256))
@@ -222,17 +203,22 @@ impl Clahe {
                 &src[y * width..(y + 1) * width],
                 &mut dst[y * width..(y + 1) * width],
             );
-            for (&(a, b, _, _), quad) in self.segments.iter().zip(self.quads.chunks_exact(256)) {
-                let quad: &[u32; 256] = quad.try_into().expect("256 entries");
-                blend(
+            for (i, &(a, b, t1, t2)) in self.segments.iter().enumerate() {
+                let (d, s, xa, xa1) = (
                     &mut drow[a..b],
                     &srow[a..b],
-                    quad,
                     &self.xa[a..b],
                     &self.xa1[a..b],
-                    ya,
-                    ya1,
                 );
+                if self.vbmi {
+                    let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
+                    blend_tables(d, s, tables, xa, xa1, ya, ya1);
+                } else {
+                    let quad = self.quads[i * 256..(i + 1) * 256]
+                        .try_into()
+                        .expect("256 entries");
+                    blend(d, s, quad, xa, xa1, ya, ya1);
+                }
             }
         }
     }
@@ -280,7 +266,8 @@ fn has_vbmi() -> bool {
 
 /// Blends one row segment from its four tiles' tables (top-left, top-right, bottom-left,
 /// bottom-right), as [`blend`] does from their interleaved words: the same arithmetic, so the
-/// same bits. Only called where [`has_vbmi`] holds; elsewhere it is the portable loop.
+/// same bits. [`Clahe::apply`] takes this path where [`has_vbmi`] holds; the check here guards
+/// the unsafe call (a CPU without VBMI gets the portable loop).
 fn blend_tables(
     dst: &mut [u8],
     src: &[u8],
@@ -348,7 +335,7 @@ fn blend_levels(
 /// [`blend_tables`] with the tables in registers: 64 pixels' four entries each come from
 /// byte permutes (two per table, one per half of its 256 levels, chosen by the level's top
 /// bit), then the blend runs sixteen pixels to a vector in `f32`, multiplies and adds apart
-/// (no fused multiply-add), in [`blend_body`]'s order. The last chunk of a segment is masked,
+/// (no fused multiply-add), in [`blend_levels`]' order. The last chunk of a segment is masked,
 /// so no pixel is left to a scalar loop.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
