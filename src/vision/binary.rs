@@ -75,10 +75,9 @@ impl BinaryImage {
         assert_eq!(src.len(), width * height, "image size");
         self.shape(width, height);
         let n = words_per_row(width);
-        let stride = self.stride();
         for y in 0..height {
             let s = &src[y * width..(y + 1) * width];
-            let at = stride * (y + 1) + 1;
+            let at = self.index(0, y);
             let (row, bits) = (
                 &mut self.data[at..at + width],
                 &mut self.bits[y * n..(y + 1) * n],

@@ -307,7 +307,7 @@ impl Labeller {
             let edge_row = yu == 0 || yu == last_y;
             let here = runs.len();
             row_start.push(here as u32);
-            pairs.row(y, here);
+            pairs.row(here);
             let mut j = above.start;
             src.for_each_run(y, |x0, x1| {
                 // Runs above that touch [x0 - reach, x1 + reach].
@@ -432,8 +432,8 @@ impl Labeller {
 /// named by their index among all runs of the labelling (rows in order), as
 /// [`Labeller::label_of_run`] takes them once it is done.
 pub(crate) trait Pairs {
-    /// Row `y`'s runs start at index `first`.
-    fn row(&mut self, y: usize, first: usize);
+    /// The next row's runs start at index `first`.
+    fn row(&mut self, first: usize);
     /// The run `[a0, a1]` at index `above`, in the row above, touches the run `[b0, b1]` at
     /// index `here`.
     fn pair(&mut self, above: usize, a0: u32, a1: u32, here: usize, b0: u32, b1: u32);
@@ -442,7 +442,7 @@ pub(crate) trait Pairs {
 /// Nothing to tell.
 impl Pairs for () {
     #[inline(always)]
-    fn row(&mut self, _: usize, _: usize) {}
+    fn row(&mut self, _: usize) {}
     #[inline(always)]
     fn pair(&mut self, _: usize, _: u32, _: u32, _: usize, _: u32, _: u32) {}
 }

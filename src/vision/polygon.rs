@@ -174,7 +174,7 @@ impl PolygonSweep {
 
 impl Pairs for PolygonSweep {
     #[inline(always)]
-    fn row(&mut self, _: usize, first: usize) {
+    fn row(&mut self, first: usize) {
         self.strips.push(self.quads.len() as u32);
         self.top_first = self.bottom_first;
         self.bottom_first = first;
