@@ -399,11 +399,6 @@ impl Labeller {
         &self.components
     }
 
-    /// The row width of the last call.
-    pub(crate) fn width(&self) -> usize {
-        self.width
-    }
-
     /// The runs of row `y` of the last call, left to right.
     pub(crate) fn row_runs(&self, y: usize) -> &[Run] {
         &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize]

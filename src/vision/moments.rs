@@ -66,6 +66,7 @@ impl PolygonSums {
     ///
     /// Each sum is the integral along the segment of a primitive in `x` of `1, x, y, x^2, x y,
     /// y^2`; with `x = p + d t`, `y = t` for `t` in `[0, 1]`, in closed form (`d^3 = d`).
+    #[inline(always)]
     pub(crate) fn west_of(p: i64, d: i64) -> Self {
         let (p2, pd, dd) = (p * p, p * d, d * d);
         Self([

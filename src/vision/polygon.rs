@@ -81,12 +81,6 @@ pub(crate) struct PolygonSweep {
     top_first: usize,
     bottom_first: usize,
     east: Option<East>,
-    /// The sums west of each side in the strip from row 0 to row 1, by lean then top x, for
-    /// rows of the last sweep's width (the same side lower down has them moved down,
-    /// [`PolygonSums::down`]).
-    /// Six loads a side instead of about thirty instructions; a table of `x^2` and `x^3`
-    /// alone, a sixth the size, made the LED frame slower.
-    west: Vec<PolygonSums>,
 }
 
 impl PolygonSweep {
@@ -111,14 +105,6 @@ impl PolygonSweep {
     /// [`Labeller::label_gaps`] of `fg` (4-connected): the gaps after `fg`'s runs are found by
     /// index.
     pub(crate) fn sum(&mut self, fg: &Labeller, bg: &Labeller) {
-        let width = fg.width();
-        if self.west.len() != 3 * width {
-            self.west.clear();
-            for d in -1..=1 {
-                self.west
-                    .extend((0..width as i64).map(|p| PolygonSums::west_of(p, d)));
-            }
-        }
         self.dark = fg.components().len() + 1;
         self.sums.clear();
         self.sums.resize(
@@ -150,14 +136,7 @@ impl PolygonSweep {
                 };
                 (fg.label_of_run(q.run as usize), piece)
             };
-            sum_strip(
-                &mut self.sums,
-                &self.quads[s..e],
-                label,
-                &self.west,
-                width,
-                y as i64 - 1,
-            );
+            sum_strip(&mut self.sums, &self.quads[s..e], label, y as i64 - 1);
         }
     }
 
@@ -210,17 +189,18 @@ impl Pairs for PolygonSweep {
 
 /// Adds each quadrilateral of the strip from row `y0` to `y0 + 1`, and the dark piece west of
 /// it, to their accumulators (`label` gives a quadrilateral's light and its piece's, 0 for
-/// none), with `west` the table of [`PolygonSweep::west`].
+/// none).
 #[inline]
 fn sum_strip(
     sums: &mut [PolygonSums],
     quads: &[Quad],
     label: impl Fn(&Quad) -> (u32, u32),
-    west: &[PolygonSums],
-    width: usize,
     y0: i64,
 ) {
-    let side = |(p, d): (i32, i32)| west[(d + 1) as usize * width + p as usize];
+    // Worked out, not looked up: a table by lean and x (92 KiB for a 640-pixel row) was as
+    // fast frame after frame but, with the caches cold between frames 8 ms apart as the
+    // camera sends them, made the sums two and a half times slower.
+    let side = |(p, d): (i32, i32)| PolygonSums::west_of(i64::from(p), i64::from(d));
     // The first quadrilateral's piece is the sink's, so what it takes away is moot.
     let mut last_east = PolygonSums::default();
     for q in quads {
