@@ -58,7 +58,12 @@ fn otsu_matches_opencv_and_scikit_image() {
         let mut b = BinaryImage::new();
         b.threshold(&px, w, h, t);
         let fg = (0..h)
-            .map(|y| b.row(y).iter().filter(|&&v| v == 1).count())
+            .map(|y| {
+                b.row_bits(y)
+                    .iter()
+                    .map(|w| w.count_ones() as usize)
+                    .sum::<usize>()
+            })
             .sum::<usize>() as i64;
         assert_eq!(fg, im["foreground"].as_i64().unwrap(), "{}", im["file"]);
         checked += 1;

@@ -1,22 +1,25 @@
-//! Binary images, the input of labelling and tracing, kept in two forms.
+//! Binary images, the input of labelling and tracing: one bit per pixel, 64 to a word.
 //!
-//! Bytes with a one-pixel background border, so that a boundary trace can step to any of a
-//! pixel's eight neighbours by a fixed offset without testing for the image edge (outside the
-//! image reads as background, which is also what makes a blob touching the edge get a closed
-//! boundary); and one bit per pixel, 64 to a word, so that labelling finds the runs of a row a
-//! word at a time.
+//! Each row's words are flanked by a clear word on either side, and a clear row lies above
+//! and below the image, so that a boundary trace can read any pixel's eight neighbours at fixed
+//! offsets without testing for the image edge (outside the image reads as background, which
+//! is also what makes a blob touching the edge get a closed boundary), while labelling still
+//! finds the runs of a row a word at a time from words that start at its first pixel. Bits, not
+//! bytes: binarising then writes a twelfth of the memory it read, which matters most when the
+//! caches are cold, as they are between frames 8 ms apart.
 
 /// The largest image side the vision path takes: polygon moments are exact integer sums up to
 /// this size (see [`crate::vision::Moments::of_pixel_polygon`]).
 pub const MAX_SIDE: usize = 16_384;
 
 /// A `width x height` image of `0` (background, dark) and `1` (foreground, light) pixels,
-/// stored with a background border one pixel wide all round.
+/// stored with a background border all round.
 #[derive(Debug, Clone, Default)]
 pub struct BinaryImage {
     width: usize,
     height: usize,
-    data: Vec<u8>,
+    /// Rows of `words_per_row(width) + 2` words, the first and last clear; a clear row above
+    /// and below; one spare clear word at the end (a neighbourhood read takes two words).
     bits: Vec<u64>,
 }
 
@@ -27,42 +30,18 @@ impl BinaryImage {
     }
 
     /// Resizes to `width x height`, keeping the buffer when it is big enough, and clears the
-    /// border (the interior is left for the caller to overwrite).
+    /// border (the interior is left for the caller to overwrite, whole words).
     fn shape(&mut self, width: usize, height: usize) {
         assert!(
             width <= MAX_SIDE && height <= MAX_SIDE,
             "a {width}x{height} image is larger than {MAX_SIDE} pixels a side"
         );
-        let stride = width + 2;
-        if (self.width, self.height) != (width, height) {
+        if (self.width, self.height) != (width, height) || self.bits.is_empty() {
             self.width = width;
             self.height = height;
-            self.data.clear();
-            // One spare byte: neighbourhood reads take four bytes where they need three.
-            self.data.resize(stride * (height + 2) + 1, 0);
             self.bits.clear();
-            self.bits.resize(words_per_row(width) * height, 0);
-        }
-    }
-
-    /// Packs row `y`'s bytes into its bit words, eight bytes per multiply.
-    fn pack_row(&mut self, y: usize) {
-        let n = words_per_row(self.width);
-        let s = self.stride() * (y + 1) + 1;
-        let (row, bits) = (
-            &self.data[s..s + self.width],
-            &mut self.bits[y * n..(y + 1) * n],
-        );
-        let mut sixty_fours = row.chunks_exact(64);
-        for (word, c) in bits.iter_mut().zip(&mut sixty_fours) {
-            *word = pack64(c.try_into().expect("64 bytes"));
-        }
-        let rest = sixty_fours.remainder();
-        if let Some(last) = bits.last_mut().filter(|_| !rest.is_empty()) {
-            *last = rest
-                .iter()
-                .enumerate()
-                .fold(0, |w, (i, &v)| w | u64::from(v) << i);
+            self.bits
+                .resize((words_per_row(width) + 2) * (height + 2) + 1, 0);
         }
     }
 
@@ -74,21 +53,16 @@ impl BinaryImage {
     pub fn threshold(&mut self, src: &[u8], width: usize, height: usize, threshold: u8) {
         assert_eq!(src.len(), width * height, "image size");
         self.shape(width, height);
-        let n = words_per_row(width);
         for y in 0..height {
             let s = &src[y * width..(y + 1) * width];
-            let at = self.index(0, y);
-            let (row, bits) = (
-                &mut self.data[at..at + width],
-                &mut self.bits[y * n..(y + 1) * n],
-            );
-            // Whole words in one go: each comparison gives the row's bytes and its bits.
-            let done = threshold_words(s, threshold, row, bits);
-            for (d, &v) in row[done..].iter_mut().zip(&s[done..]) {
-                *d = u8::from(v > threshold);
-            }
-            if done < width {
-                self.pack_row(y);
+            let bits = self.row_bits_mut(y);
+            // Whole words in one go, one comparison per sixteen pixels.
+            let done = threshold_words(s, threshold, bits);
+            for (word, c) in bits[done / 64..].iter_mut().zip(s[done..].chunks(64)) {
+                *word = c
+                    .iter()
+                    .enumerate()
+                    .fold(0, |w, (i, &v)| w | u64::from(v > threshold) << i);
             }
         }
     }
@@ -102,10 +76,12 @@ impl BinaryImage {
         self.shape(width, height);
         for y in 0..height {
             let s = &mask[y * width..(y + 1) * width];
-            for (d, &v) in self.row_mut(y).iter_mut().zip(s) {
-                *d = u8::from(v != 0);
+            for (word, c) in self.row_bits_mut(y).iter_mut().zip(s.chunks(64)) {
+                *word = c
+                    .iter()
+                    .enumerate()
+                    .fold(0, |w, (i, &v)| w | u64::from(v != 0) << i);
             }
-            self.pack_row(y);
         }
     }
 
@@ -126,99 +102,79 @@ impl BinaryImage {
         self.height
     }
 
-    /// Row `y` (without the border).
-    pub fn row(&self, y: usize) -> &[u8] {
-        let s = self.stride() * (y + 1) + 1;
-        &self.data[s..s + self.width]
-    }
-
-    fn row_mut(&mut self, y: usize) -> &mut [u8] {
-        let s = self.stride() * (y + 1) + 1;
-        &mut self.data[s..s + self.width]
-    }
-
     /// The pixel at `(x, y)`; anything outside the image is background.
     pub fn get(&self, x: i64, y: i64) -> u8 {
         if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
             0
         } else {
-            self.data[self.index(x as usize, y as usize)]
+            let w = self.row_bits(y as usize)[x as usize / 64];
+            (w >> (x % 64)) as u8 & 1
         }
     }
 
     /// Row `y` as bits: pixel `x` is bit `x % 64` of word `x / 64`; bits past the width are 0.
     pub fn row_bits(&self, y: usize) -> &[u64] {
-        let n = words_per_row(self.width);
-        &self.bits[y * n..(y + 1) * n]
+        let (s, n) = self.row_span(y);
+        &self.bits[s..s + n]
     }
 
-    /// Appends the pixels without the border, row by row, to `out` (cleared first).
+    fn row_bits_mut(&mut self, y: usize) -> &mut [u64] {
+        let (s, n) = self.row_span(y);
+        &mut self.bits[s..s + n]
+    }
+
+    /// Where row `y`'s words start, and how many there are.
+    fn row_span(&self, y: usize) -> (usize, usize) {
+        let n = words_per_row(self.width);
+        ((y + 1) * (n + 2) + 1, n)
+    }
+
+    /// Appends the pixels as bytes (0 or 1), row by row, to `out` (cleared first).
     pub fn write_unpadded(&self, out: &mut Vec<u8>) {
         out.clear();
         for y in 0..self.height {
-            out.extend_from_slice(self.row(y));
+            let bits = self.row_bits(y);
+            out.extend((0..self.width).map(|x| (bits[x / 64] >> (x % 64)) as u8 & 1));
         }
     }
 
-    /// Distance in the buffer from a pixel to the one below it.
+    /// Distance in bits from a pixel to the one below it.
     pub(crate) fn stride(&self) -> usize {
-        self.width + 2
+        (words_per_row(self.width) + 2) * 64
     }
 
-    /// Buffer index of pixel `(x, y)` (which may be on the border, `-1..=width`, as `x + 1`).
+    /// Bit index of pixel `(x, y)` (which may be on the border, `-1..=width`, as `x + 1`).
     pub(crate) fn index(&self, x: usize, y: usize) -> usize {
-        (y + 1) * self.stride() + x + 1
+        (y + 1) * self.stride() + 64 + x
     }
 
-    /// The whole buffer, border included.
-    pub(crate) fn padded(&self) -> &[u8] {
-        &self.data
+    /// The whole bit buffer, border included.
+    pub(crate) fn padded(&self) -> &[u64] {
+        &self.bits
     }
 }
 
-/// Sixty-four bytes that are each 0 or 1 as one word (byte `i` to bit `i`): with SSE2, shifting
-/// each byte's bit up to its top bit and `pmovmskb`, sixteen bytes at a time.
+/// Sets the bit words of the first `64 * k` pixels of a row (`k` as many whole words as the
+/// row has) to `src > threshold`, from one comparison per sixteen pixels (SSE2: `v > t` is
+/// `max(v, t + 1) == v`, its mask `pmovmskb`ed to bits). Returns how many pixels it did; the
+/// rest is the caller's.
 #[cfg(target_arch = "x86_64")]
-#[inline]
-fn pack64(bytes: &[u8; 64]) -> u64 {
-    use safe_arch::{load_unaligned_m128i, move_mask_i8_m128i, shl_imm_u16_m128i};
-    let mut w = 0u64;
-    for (k, sixteen) in bytes.chunks_exact(16).enumerate() {
-        let v = load_unaligned_m128i(sixteen.try_into().expect("16 bytes"));
-        // Within each 16-bit lane both bytes' bit 0 move to their bit 7; bytes are 0 or 1, so
-        // nothing else reaches a top bit.
-        let m = move_mask_i8_m128i(shl_imm_u16_m128i::<7>(v)) as u32 as u64;
-        w |= m << (16 * k);
-    }
-    w
-}
-
-/// Sets the bytes of the first `64 * k` pixels of a row (`k` as many whole words as the row
-/// has) to `src > threshold`, and their bit words, from one comparison per sixteen pixels (SSE2:
-/// `v > t` is `max(v, t + 1) == v`, its mask stored as bytes and `pmovmskb`ed to bits). Returns
-/// how many pixels it did; the rest is the caller's.
-#[cfg(target_arch = "x86_64")]
-fn threshold_words(src: &[u8], threshold: u8, row: &mut [u8], bits: &mut [u64]) -> usize {
+fn threshold_words(src: &[u8], threshold: u8, bits: &mut [u64]) -> usize {
     use safe_arch::{
-        bitand_m128i, cmp_eq_mask_i8_m128i, load_unaligned_m128i, max_u8_m128i, move_mask_i8_m128i,
-        set_splat_i8_m128i, store_unaligned_m128i,
+        cmp_eq_mask_i8_m128i, load_unaligned_m128i, max_u8_m128i, move_mask_i8_m128i,
+        set_splat_i8_m128i,
     };
-    // Nothing is above 255; the caller's loop does that image (all background).
+    // Nothing is above 255: the caller's loop does that image (all background).
     let Some(above) = threshold.checked_add(1) else {
         return 0;
     };
-    let (t, one) = (set_splat_i8_m128i(above as i8), set_splat_i8_m128i(1));
+    let t = set_splat_i8_m128i(above as i8);
     let mut done = 0;
-    for ((s, d), word) in src
-        .chunks_exact(64)
-        .zip(row.chunks_exact_mut(64))
-        .zip(bits.iter_mut())
-    {
+    for (s, word) in src.chunks_exact(64).zip(bits.iter_mut()) {
         let mut w = 0u64;
-        for (k, (s, d)) in s.chunks_exact(16).zip(d.chunks_exact_mut(16)).enumerate() {
+        for (k, s) in s.chunks_exact(16).enumerate() {
             let v = load_unaligned_m128i(s.try_into().expect("16 bytes"));
             let light = cmp_eq_mask_i8_m128i(max_u8_m128i(v, t), v);
-            store_unaligned_m128i(d.try_into().expect("16 bytes"), bitand_m128i(light, one));
             w |= u64::from(move_mask_i8_m128i(light) as u16) << (16 * k);
         }
         *word = w;
@@ -227,21 +183,10 @@ fn threshold_words(src: &[u8], threshold: u8, row: &mut [u8], bits: &mut [u64]) 
     done
 }
 
-/// No SIMD path elsewhere: the caller's loop and [`BinaryImage::pack_row`] do the row.
+/// No SIMD path elsewhere: the caller's loop does the row.
 #[cfg(not(target_arch = "x86_64"))]
-fn threshold_words(_src: &[u8], _threshold: u8, _row: &mut [u8], _bits: &mut [u64]) -> usize {
+fn threshold_words(_src: &[u8], _threshold: u8, _bits: &mut [u64]) -> usize {
     0
-}
-
-/// [`pack64`] without SIMD: eight bytes per multiply.
-#[cfg(not(target_arch = "x86_64"))]
-#[inline]
-fn pack64(bytes: &[u8; 64]) -> u64 {
-    let mut w = 0u64;
-    for (k, eight) in bytes.chunks_exact(8).enumerate() {
-        w |= pack8(u64::from_le_bytes(eight.try_into().expect("8 bytes"))) << (8 * k);
-    }
-    w
 }
 
 /// Words of 64 bits for a row of `width` pixels.
@@ -292,7 +237,8 @@ mod tests {
                         .iter()
                         .map(|&v| u8::from(v > t))
                         .collect();
-                    assert_eq!(b.row(y), &want[..], "{w}x{h} threshold {t} row {y}");
+                    let got: Vec<u8> = (0..w as i64).map(|x| b.get(x, y as i64)).collect();
+                    assert_eq!(got, want, "{w}x{h} threshold {t} row {y}");
                     let bits = b.row_bits(y);
                     for x in 0..bits.len() * 64 {
                         let set = (bits[x / 64] >> (x % 64)) & 1 == 1;
@@ -307,15 +253,23 @@ mod tests {
     fn threshold_puts_pixels_above_it_in_the_foreground_and_keeps_a_dark_border() {
         let mut b = BinaryImage::new();
         b.threshold(&[10, 11, 12, 200, 11, 0], 3, 2, 11);
-        assert_eq!((b.row(0), b.row(1)), (&[0, 0, 1][..], &[1, 0, 0][..]));
-        assert_eq!((b.get(-1, 0), b.get(3, 1), b.get(0, 2)), (0, 0, 0));
-        // Reusing the buffer for a different size leaves no stale border pixels.
-        b.copy_mask(&[1; 4], 4, 1);
-        assert_eq!(b.padded().iter().filter(|&&v| v == 1).count(), 4);
-        b.copy_mask(&[1; 6], 2, 3);
-        assert_eq!(b.padded().iter().filter(|&&v| v == 1).count(), 6);
         let mut flat = Vec::new();
         b.write_unpadded(&mut flat);
+        assert_eq!(flat, [0, 0, 1, 1, 0, 0]);
+        assert_eq!((b.get(-1, 0), b.get(3, 1), b.get(0, 2)), (0, 0, 0));
+        // Reusing the buffer for a different size leaves no stale border pixels.
+        let set = |b: &BinaryImage| b.padded().iter().map(|w| w.count_ones()).sum::<u32>();
+        b.copy_mask(&[1; 4], 4, 1);
+        assert_eq!(set(&b), 4);
+        b.copy_mask(&[1; 6], 2, 3);
+        assert_eq!(set(&b), 6);
+        b.write_unpadded(&mut flat);
         assert_eq!(flat, [1; 6]);
+        // Nor does binarising a new image of the same size, a whole word wide and more.
+        let (w, h) = (130, 3);
+        b.threshold(&vec![255; w * h], w, h, 0);
+        assert_eq!(set(&b), (w * h) as u32);
+        b.threshold(&vec![0; w * h], w, h, 0);
+        assert_eq!(set(&b), 0);
     }
 }

@@ -356,33 +356,30 @@ static NEXT: [u8; 8 * 512] = {
     t
 };
 
-/// Three pixels of 0/1 bytes, read four at a time, as three bits west to east: the multiply
-/// moves bytes 0, 1, 2 to bits 16, 17, 18 without carries into them.
+/// The 3x3 neighbourhood code of the pixel at bit index `c` (see [`neighbour_bits`]), for
+/// rows `stride` bits apart. A row is a whole number of words, so the three rows' bits
+/// `c - 1 ..= c + 1` sit at the same place in their words; each row's three come from a pair of
+/// words (the clear words flanking each row, and the clear rows above and below, keep every
+/// read of an image pixel's neighbourhood inside the buffer).
 #[inline(always)]
-fn three(px: &[u8], at: usize) -> usize {
-    let v = u32::from_le_bytes(px[at..at + 4].try_into().expect("4 bytes")) & 0x0001_0101;
-    ((u64::from(v) * ((1 << 16) | (1 << 9) | (1 << 2))) >> 16) as usize & 7
-}
-
-/// The 3x3 neighbourhood code of the pixel at buffer index `c` (see [`neighbour_bits`]).
-#[inline(always)]
-fn code(px: &[u8], stride: usize, c: usize) -> usize {
-    // One range check for the three rows instead of one per row.
-    let w = &px[c - stride - 1..][..2 * stride + 4];
-    three(w, 0) | three(w, stride) << 3 | three(w, 2 * stride) << 6
+fn code(px: &[u64], stride: usize, c: usize) -> usize {
+    let (i, b, r) = ((c - 1) / 64, (c - 1) % 64, stride / 64);
+    let w = &px[i - r..][..2 * r + 2];
+    let three = |k: usize| ((u128::from(w[k]) | u128::from(w[k + 1]) << 64) >> b) as usize & 7;
+    three(0) | three(r) << 3 | three(2 * r) << 6
 }
 
 /// One boundary's trace in progress.
 #[derive(Clone, Copy)]
 struct Walk {
-    /// Buffer index of the current pixel.
+    /// Bit index of the current pixel.
     c: usize,
     /// Direction of the step about to be taken.
     d: usize,
     /// The current pixel.
     x: i64,
     y: i64,
-    /// Buffer index of the start pixel, and the direction first taken from it.
+    /// Bit index of the start pixel, and the direction first taken from it.
     origin: usize,
     first: usize,
 }
@@ -406,7 +403,7 @@ impl Walk {
 
     /// Takes one step and returns the pixel it lands on, or `None` when the trace is done.
     #[inline(always)]
-    fn step(&mut self, px: &[u8], stride: usize, offset: &[isize; 8]) -> Option<(u32, u32)> {
+    fn step(&mut self, px: &[u64], stride: usize, offset: &[isize; 8]) -> Option<(u32, u32)> {
         let d = self.d;
         self.c = self.c.wrapping_add_signed(offset[d]);
         let (dx, dy) = DIRS[d];
@@ -420,7 +417,7 @@ impl Walk {
     }
 }
 
-/// The buffer offset of the neighbour in each direction, for rows `stride` bytes apart.
+/// The bit offset of the neighbour in each direction, for rows `stride` bits apart.
 fn offsets(stride: usize) -> [isize; 8] {
     let s = stride as isize;
     [-1, -s - 1, -s, -s + 1, 1, s + 1, s, s - 1]
@@ -467,7 +464,7 @@ fn trace_all(
     points: &mut [Vec<(u32, u32)>; 2],
     staging: &mut [(u32, u32)],
 ) {
-    // The border (and one spare byte at the end of the buffer) makes every neighbourhood read
+    // The border (and one spare word at the end of the buffer) makes every neighbourhood read
     // of an image pixel a valid index.
     let px = bin.padded();
     let stride = bin.stride();
