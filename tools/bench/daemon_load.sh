@@ -5,8 +5,9 @@
 # arrival to the state written to each client's socket; drops), its peak resident memory, and
 # how many states each client received.
 #
-# Usage: [WAIT=park|spin] [PARALLEL_EYES=true|false] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
-# WAIT sets the daemon's pipeline.wait (default park), PARALLEL_EYES its pipeline.parallel_eyes
+# Usage: [INFLINK=BINARY] [WAIT=park|spin] [PARALLEL_EYES=true|false] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
+# INFLINK runs that binary (both daemon and clients) instead of building target/release/inflink,
+# to alternate two builds. WAIT sets the daemon's pipeline.wait (default park), PARALLEL_EYES its pipeline.parallel_eyes
 # (default false). RT runs the daemon under SCHED_FIFO at
 # that priority (`chrt -f`, which needs root or CAP_SYS_NICE), as the service unit's
 # CPUSchedulingPolicy=fifo would; the clients stay at normal priority.
@@ -19,8 +20,12 @@ wait_mode=${WAIT:-park}
 parallel_eyes=${PARALLEL_EYES:-false}
 rt=()
 if [[ -n ${RT:-} ]]; then rt=(chrt -f "$RT"); fi
-bin=target/release/inflink
-cargo build --release --quiet
+if [[ -n ${INFLINK:-} ]]; then
+  bin=$INFLINK
+else
+  bin=target/release/inflink
+  cargo build --release --quiet
+fi
 dir=$(mktemp -d)
 trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$dir"' EXIT
 sock=$dir/inflink.sock
