@@ -564,6 +564,28 @@ mod tests {
     }
 
     #[test]
+    fn neighbourhood_codes_read_across_words_and_the_border() {
+        // Every pixel of random images a word wide and more: each of the nine bits of its code
+        // against the pixel `get` gives there (background outside the image).
+        let mut next = crate::vision::test_image::xorshift(0x9e37_79b9);
+        for (w, h) in [(130, 5), (128, 3), (64, 3), (63, 4), (65, 2), (1, 1)] {
+            let im: Vec<u8> = (0..w * h).map(|_| (next() & 1) as u8).collect();
+            let bin = BinaryImage::from_mask(&im, w, h);
+            for (y, x) in (0..h).flat_map(|y| (0..w).map(move |x| (y, x))) {
+                let mut want = 0;
+                for (k, (dy, dx)) in (-1..=1)
+                    .flat_map(|dy| (-1..=1).map(move |dx| (dy, dx)))
+                    .enumerate()
+                {
+                    want |= usize::from(bin.get(x as i64 + dx, y as i64 + dy)) << k;
+                }
+                let got = code(bin.padded(), bin.stride(), bin.index(x, y));
+                assert_eq!(got, want, "{w}x{h} at ({x}, {y})");
+            }
+        }
+    }
+
+    #[test]
     fn single_pixel_line_and_block() {
         assert_eq!(
             traced(&["...", ".#.", "..."]),
