@@ -59,10 +59,7 @@ impl BinaryImage {
             // Whole words in one go, one comparison per sixteen pixels.
             let done = threshold_words(s, threshold, bits);
             for (word, c) in bits[done / 64..].iter_mut().zip(s[done..].chunks(64)) {
-                *word = c
-                    .iter()
-                    .enumerate()
-                    .fold(0, |w, (i, &v)| w | u64::from(v > threshold) << i);
+                *word = pack_word(c, |v| v > threshold);
             }
         }
     }
@@ -77,10 +74,7 @@ impl BinaryImage {
         for y in 0..height {
             let s = &mask[y * width..(y + 1) * width];
             for (word, c) in self.row_bits_mut(y).iter_mut().zip(s.chunks(64)) {
-                *word = c
-                    .iter()
-                    .enumerate()
-                    .fold(0, |w, (i, &v)| w | u64::from(v != 0) << i);
+                *word = pack_word(c, |v| v != 0);
             }
         }
     }
@@ -132,9 +126,8 @@ impl BinaryImage {
     /// Appends the pixels as bytes (0 or 1), row by row, to `out` (cleared first).
     pub fn write_unpadded(&self, out: &mut Vec<u8>) {
         out.clear();
-        for y in 0..self.height {
-            let bits = self.row_bits(y);
-            out.extend((0..self.width).map(|x| (bits[x / 64] >> (x % 64)) as u8 & 1));
+        for y in 0..self.height as i64 {
+            out.extend((0..self.width as i64).map(|x| self.get(x, y)));
         }
     }
 
@@ -192,6 +185,18 @@ fn threshold_words(_src: &[u8], _threshold: u8, _bits: &mut [u64]) -> usize {
 /// Words of 64 bits for a row of `width` pixels.
 pub(crate) fn words_per_row(width: usize) -> usize {
     width.div_ceil(64)
+}
+
+/// Up to 64 pixels as one word, pixel `i` to bit `i` where `lit` holds for it, eight pixels per
+/// multiply ([`pack8`]).
+pub(crate) fn pack_word(pixels: &[u8], lit: impl Fn(u8) -> bool) -> u64 {
+    pixels.chunks(8).enumerate().fold(0, |word, (k, eight)| {
+        let b = eight
+            .iter()
+            .enumerate()
+            .fold(0u64, |b, (i, &p)| b | u64::from(lit(p)) << (8 * i));
+        word | pack8(b) << (8 * k)
+    })
 }
 
 /// The low bits of eight bytes that are each 0 or 1, as one byte (byte `i` to bit `i`): the

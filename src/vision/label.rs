@@ -11,7 +11,7 @@
 //! [`Labeller::write_label_image`] draws the image for those who want one. Buffers are kept
 //! between calls, so labelling frame after frame allocates nothing once they have grown.
 
-use super::binary::{BinaryImage, pack8, words_per_row};
+use super::binary::{BinaryImage, pack_word, words_per_row};
 use super::moments::Moments;
 
 /// Which neighbours join pixels into one component.
@@ -192,13 +192,7 @@ impl Labeller {
             .zip(bits.chunks_exact_mut(n.max(1)))
         {
             for (word, chunk) in words.iter_mut().zip(row.chunks(64)) {
-                for (k, eight) in chunk.chunks(8).enumerate() {
-                    let b = eight
-                        .iter()
-                        .enumerate()
-                        .fold(0u64, |b, (i, &p)| b | u64::from(p == value) << (8 * i));
-                    *word |= pack8(b) << (8 * k);
-                }
+                *word = pack_word(chunk, |p| p == value);
             }
         }
         self.label_bits(
