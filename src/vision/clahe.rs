@@ -23,9 +23,9 @@ pub struct Clahe {
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
     hist: Vec<u32>,
-    /// Whether the CPU looks bytes up in registers (AVX-512 VBMI): then the blend reads the
+    /// Where the CPU looks bytes up in registers (AVX-512 VBMI): then the blend reads the
     /// four tiles' tables directly and needs no `quads`.
-    vbmi: bool,
+    vbmi: Option<Vbmi>,
 }
 
 impl Clahe {
@@ -50,7 +50,7 @@ impl Clahe {
             xa1: Vec::new(),
             quads: Vec::new(),
             hist: Vec::new(),
-            vbmi: has_vbmi(),
+            vbmi: Vbmi::detect(),
         }
     }
 
@@ -182,13 +182,13 @@ impl Clahe {
         // With VBMI the blend reads the four tiles' tables directly; otherwise each band of
         // rows gets each column segment's four tables interleaved into one word per level, so
         // that a pixel takes one table read instead of four.
-        if !self.vbmi {
+        if self.vbmi.is_none() {
             self.quads.resize(self.segments.len() * 256, 0);
         }
         let mut band = None;
         for y in 0..height {
             let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
-            if !self.vbmi && band != Some((ty1, ty2)) {
+            if self.vbmi.is_none() && band != Some((ty1, ty2)) {
                 band = Some((ty1, ty2));
                 for (&(_, _, t1, t2), quad) in
                     self.segments.iter().zip(self.quads.chunks_exact_mut(256))
@@ -210,9 +210,9 @@ impl Clahe {
                     &self.xa[a..b],
                     &self.xa1[a..b],
                 );
-                if self.vbmi {
+                if let Some(vbmi) = self.vbmi {
                     let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
-                    blend_tables(d, s, tables, xa, xa1, ya, ya1);
+                    blend_tables(vbmi, d, s, tables, xa, xa1, ya, ya1);
                 } else {
                     let quad = self.quads[i * 256..(i + 1) * 256]
                         .try_into()
@@ -251,24 +251,32 @@ fn row_weights(y: usize, inv_th: f32, ty: usize) -> (usize, usize, f32, f32) {
     (ty1, ty2, ya, 1.0 - ya)
 }
 
-/// Whether this CPU has AVX-512 with byte permutes (VBMI), for [`blend_tables`].
-fn has_vbmi() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
+/// Proof that this CPU has AVX-512 F, BW, VL and VBMI (byte permutes), for [`blend_tables`]:
+/// only [`Vbmi::detect`] makes one, once per [`Clahe`], so the blend of each row segment need
+/// not ask the CPU again.
+#[derive(Debug, Clone, Copy)]
+struct Vbmi(());
+
+impl Vbmi {
+    /// The proof, where the CPU has them.
+    fn detect() -> Option<Self> {
+        #[cfg(target_arch = "x86_64")]
+        let found = std::arch::is_x86_feature_detected!("avx512f")
             && std::arch::is_x86_feature_detected!("avx512bw")
             && std::arch::is_x86_feature_detected!("avx512vl")
-            && std::arch::is_x86_feature_detected!("avx512vbmi")
+            && std::arch::is_x86_feature_detected!("avx512vbmi");
+        #[cfg(not(target_arch = "x86_64"))]
+        let found = false;
+        found.then_some(Self(()))
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 /// Blends one row segment from its four tiles' tables (top-left, top-right, bottom-left,
 /// bottom-right), as [`blend`] does from their interleaved words: the same arithmetic, so the
-/// same bits. [`Clahe::apply`] takes this path where [`has_vbmi`] holds; the check here guards
-/// the unsafe call (a CPU without VBMI gets the portable loop).
+/// same bits.
+#[allow(clippy::too_many_arguments)]
 fn blend_tables(
+    _vbmi: Vbmi,
     dst: &mut [u8],
     src: &[u8],
     tables: [&[u8; 256]; 4],
@@ -278,17 +286,18 @@ fn blend_tables(
     ya1: f32,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if has_vbmi() {
-        #[allow(unsafe_code)]
-        // SAFETY: the CPU has AVX-512 F, BW, VL and VBMI, checked on the line above.
-        unsafe {
-            return blend_vbmi(dst, src, tables, xa, xa1, ya, ya1);
-        }
+    #[allow(unsafe_code)]
+    // SAFETY: a `Vbmi` exists only where the CPU has AVX-512 F, BW, VL and VBMI.
+    unsafe {
+        blend_vbmi(dst, src, tables, xa, xa1, ya, ya1)
     }
+    // No `Vbmi` is ever made elsewhere.
+    #[cfg(not(target_arch = "x86_64"))]
     blend_tables_body(dst, src, tables, xa, xa1, ya, ya1)
 }
 
-/// [`blend_tables`] without SIMD.
+/// [`blend_tables`] without SIMD: what other CPUs run, and what the tests hold the VBMI path to.
+#[cfg(any(test, not(target_arch = "x86_64")))]
 fn blend_tables_body(
     dst: &mut [u8],
     src: &[u8],
@@ -575,7 +584,10 @@ mod tests {
             for ya in [0.0f32, 0.3, 0.516_666_7, 1.0] {
                 let (mut wide, mut portable, mut words) =
                     (vec![7u8; n], vec![0u8; n], vec![0u8; n]);
-                blend_tables(&mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya);
+                match Vbmi::detect() {
+                    Some(v) => blend_tables(v, &mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya),
+                    None => blend_tables_body(&mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya),
+                }
                 blend_tables_body(&mut portable, &src, refs, &xa, &xa1, ya, 1.0 - ya);
                 blend_body(&mut words, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
                 assert_eq!(wide, words, "n {n} ya {ya}");
@@ -593,10 +605,10 @@ mod tests {
             for clip in [0.0, 2.0, 40.0] {
                 let (mut a, mut b) = (Vec::new(), Vec::new());
                 let mut registers = Clahe::new(clip, 8, 8);
-                registers.vbmi = has_vbmi();
+                registers.vbmi = Vbmi::detect();
                 registers.apply(&img, w, h, &mut a);
                 let mut words = Clahe::new(clip, 8, 8);
-                words.vbmi = false;
+                words.vbmi = None;
                 words.apply(&img, w, h, &mut b);
                 assert_eq!(a, b, "{w}x{h} clip {clip}");
             }
