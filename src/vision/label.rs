@@ -45,7 +45,7 @@ impl Component {
     }
 }
 
-/// Running sums of one provisional label's runs. (Its top row is its first pixel's: runs come
+/// Running sums of one provisional label's runs. (Its top row is its first run's: runs come
 /// in raster order.)
 #[derive(Debug, Clone, Copy, Default)]
 struct Acc {
@@ -58,7 +58,9 @@ struct Acc {
     x0: u32,
     x1: u32,
     y1: u32,
-    first: (u32, u32),
+    /// Its first run, by index among all runs, and that run's row.
+    first_run: u32,
+    top: u32,
     border: bool,
 }
 
@@ -71,9 +73,10 @@ fn run_sums(x0: u32, x1: u32, sums: &[(u64, u64)]) -> (u64, u64, u64) {
 }
 
 impl Acc {
-    /// A label's sums from its first run, `[x0, x1]` of row `y`.
+    /// A label's sums from its first run, `[x0, x1]` of row `y`, at index `index` among all
+    /// runs.
     #[inline(always)]
-    fn of_run(x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) -> Self {
+    fn of_run(index: u32, (x0, x1, y): (u32, u32, u32), sums: &[(u64, u64)], border: bool) -> Self {
         let (n, sx, sxx) = run_sums(x0, x1, sums);
         let yu = u64::from(y);
         Self {
@@ -86,7 +89,8 @@ impl Acc {
             x0,
             x1,
             y1: y,
-            first: (x0, y),
+            first_run: index,
+            top: y,
             border,
         }
     }
@@ -108,7 +112,7 @@ impl Acc {
         self.border |= border;
     }
 
-    /// Takes in the sums of a label created later (so `self.first` stays the first pixel).
+    /// Takes in the sums of a label created later (so `self.first_run` stays the first run).
     fn merge(&mut self, o: &Acc) {
         self.n += o.n;
         self.sx += o.sx;
@@ -142,6 +146,8 @@ pub struct Labeller {
     /// Final label of each provisional label.
     remap: Vec<u32>,
     components: Vec<Component>,
+    /// Each component's first run, by index among all runs.
+    first_runs: Vec<u32>,
     /// Bit rows of the last [`Labeller::label`] image.
     scratch: Vec<u64>,
     /// Where a row's bits change (see [`run_edges`]).
@@ -167,6 +173,7 @@ impl Labeller {
         self.remap.reserve(runs);
         self.row_start.reserve(pixels.isqrt() * 4);
         self.components.reserve(components);
+        self.first_runs.reserve(components);
     }
 
     /// Labels the pixels of `image` equal to `value` (so `1` labels a binary image's
@@ -324,7 +331,7 @@ impl Labeller {
                 if label == u32::MAX {
                     label = parent.len() as u32;
                     parent.push(label);
-                    acc.push(Acc::of_run(x0, x1, yu, sums, border));
+                    acc.push(Acc::of_run(runs.len() as u32, (x0, x1, yu), sums, border));
                 } else {
                     acc[label as usize].add_run(x0, x1, yu, sums, border);
                 }
@@ -336,16 +343,18 @@ impl Labeller {
         // A non-root's parent is a smaller label, already numbered when it is reached.
         self.remap.clear();
         self.components.clear();
+        self.first_runs.clear();
         for (l, &p) in parent.iter().enumerate() {
             let p = p as usize;
             if p == l {
                 let a = &acc[l];
                 let label = self.components.len() as u32 + 1;
                 self.remap.push(label);
+                self.first_runs.push(a.first_run);
                 self.components.push(Component {
                     label,
-                    first_pixel: a.first,
-                    bbox: (a.x0, a.first.1, a.x1 - a.x0 + 1, a.y1 - a.first.1 + 1),
+                    first_pixel: (runs[a.first_run as usize].x0, a.top),
+                    bbox: (a.x0, a.top, a.x1 - a.x0 + 1, a.y1 - a.top + 1),
                     moments: Moments::from_sums(a.n, a.sx, a.sy, a.sxx, a.sxy, a.syy),
                     touches_border: a.border,
                 });
@@ -398,9 +407,24 @@ impl Labeller {
         &self.runs[self.row_start[y] as usize..self.row_start[y + 1] as usize]
     }
 
+    /// Whether row `y` of the last call starts with a pixel it did not label: then in the
+    /// labelling of its gaps ([`Labeller::label_gaps`]) the row's gap `k` lies just after its
+    /// run `k - 1`, else just after its run `k`.
+    #[inline]
+    pub(crate) fn starts_with_gap(&self, y: usize) -> bool {
+        self.row_runs(y).first().is_none_or(|r| r.x0 > 0)
+    }
+
     /// The index among all runs of the last call (rows in order) of row `y`'s first run.
     pub(crate) fn row_start(&self, y: usize) -> usize {
         self.row_start[y] as usize
+    }
+
+    /// The index among all runs of the last call of the first run (in raster order) of the
+    /// component labelled `label`.
+    #[inline]
+    pub(crate) fn first_run(&self, label: u32) -> usize {
+        self.first_runs[label as usize - 1] as usize
     }
 
     /// The label of a run of the last call.

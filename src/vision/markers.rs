@@ -279,16 +279,16 @@ impl Identifier {
             chain.clear();
             let mut light = start;
             loop {
-                let comp = boundaries[light].component;
-                let next = boundaries
+                // A component's holes follow its outer boundary in the tracer's list: only
+                // they are looked at, not every boundary of the frame at each step (an LED
+                // frame has over a thousand, a walk a dozen steps).
+                let next = boundaries[light + 1..]
                     .iter()
+                    .take_while(|b| b.kind == BoundaryKind::Hole)
                     .enumerate()
-                    .filter(|(h, b)| {
-                        b.kind == BoundaryKind::Hole
-                            && b.component == comp
-                            && best_child[*h] != usize::MAX
-                    })
-                    .map(|(h, _)| (h, best_child[h]))
+                    .map(|(k, _)| light + 1 + k)
+                    .filter(|&h| best_child[h] != usize::MAX)
+                    .map(|h| (h, best_child[h]))
                     .max_by(|a, b| enclosed(a.1).total_cmp(&enclosed(b.1)));
                 match next {
                     Some((h, main)) => {

@@ -124,8 +124,8 @@ impl PolygonSweep {
             // A strip with a pair has a run in each row. The gap after a row's run `k` is
             // that row's gap `k`, or `k + 1` when the row starts with a gap.
             let gaps = [
-                bg.row_start(y - 1) + usize::from(fg.row_runs(y - 1)[0].x0 > 0),
-                bg.row_start(y) + usize::from(fg.row_runs(y)[0].x0 > 0),
+                bg.row_start(y - 1) + usize::from(fg.starts_with_gap(y - 1)),
+                bg.row_start(y) + usize::from(fg.starts_with_gap(y)),
             ];
             let label = |q: &Quad| {
                 let piece = if q.piece == NO_PIECE {

@@ -166,9 +166,13 @@ impl Tracer {
         self.holes.clear();
         self.hole_count.clear();
         self.hole_count.resize(self.fg.components().len() + 2, 0);
-        for h in self.bg.components().iter().filter(|h| !h.touches_border) {
-            let (x, y) = h.first_pixel;
-            let component = self.fg.label_at(x as usize - 1, y as usize);
+        let (fg, bg) = (&self.fg, &self.bg);
+        for h in bg.components().iter().filter(|h| !h.touches_border) {
+            // The light run west of the hole's first gap, found by index, not searched for.
+            let y = h.first_pixel.1 as usize;
+            let k = bg.first_run(h.label) - bg.row_start(y);
+            let west = fg.row_start(y) + k - usize::from(fg.starts_with_gap(y));
+            let component = fg.label_of_run(west);
             self.hole_count[component as usize + 1] += 1;
             self.holes.push((component, h.label));
         }
@@ -228,11 +232,14 @@ impl Tracer {
         }
         // A component whose first pixel has a hole to its west sits inside that hole.
         for (k, c) in self.fg.components().iter().enumerate() {
-            let (x, y) = c.first_pixel;
+            let (x, y) = (c.first_pixel.0, c.first_pixel.1 as usize);
             if x == 0 {
                 continue;
             }
-            let west = self.bg.label_at(x as usize - 1, y as usize) as usize;
+            // The gap west of the component's first run, by index as for the holes above.
+            let r = self.fg.first_run(c.label) - self.fg.row_start(y);
+            let gap = self.bg.row_start(y) + r + usize::from(self.fg.starts_with_gap(y)) - 1;
+            let west = self.bg.label_of_run(gap) as usize;
             if let Some(&Some(hb)) = self.hole_boundary.get(west) {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
             }
