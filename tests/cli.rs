@@ -371,6 +371,27 @@ fn features_equalises_an_led_recording_unless_told_not_to() {
 }
 
 #[test]
+fn eval_picks_the_default_model_replay_picks_for_the_light() {
+    let rec = |name: &str| {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("recordings")
+            .join(name)
+    };
+    for (name, model) in [
+        ("stereo-led.mcap", "stereo-led.json"),
+        ("stereo-rest.mcap", "stereo.json"),
+    ] {
+        let (ok, out, err) = crate::util::run(&["eval", rec(name).to_str().unwrap()]);
+        assert!(ok, "{name}: {err}");
+        let first = out.lines().next().unwrap_or_default();
+        assert!(
+            first.contains("model ") && first.ends_with(model),
+            "{name}: {first}"
+        );
+    }
+}
+
+#[test]
 fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
     let dir = crate::util::tempdir();
     let figs = dir.path().join("figs");

@@ -6,8 +6,8 @@ use inflink::estimate::contact::ContactRule;
 use inflink::estimate::curve::Curve;
 use inflink::estimate::dataset::{Dataset, Observed};
 use inflink::estimate::eval::{BendingRow, ContactRow, CurveError, curve_error};
-use inflink::estimate::model::{CameraKey, Model};
-use inflink::frame::PixelLayout;
+use inflink::estimate::model::{CameraKey, Model, default_model_path};
+use inflink::recording::RecordingReader;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -35,7 +35,9 @@ pub struct EvalArgs {
     /// Recordings with ground truth (all of one camera and link).
     #[arg(required = true)]
     recordings: Vec<PathBuf>,
-    /// Model file (default: models/stereo.json or models/mono.json, by the camera).
+    /// Model file (default: the one `replay` picks for the first recording: stereo-led.json for
+    /// LED-lit stereo recordings, else stereo.json or mono.json, from models/ or the installed
+    /// /usr/local/share/inflink/models).
     #[arg(long)]
     model: Option<PathBuf>,
     /// CLAHE clip limit before Otsu (default: 40 for LED-lit recordings, none otherwise; 0
@@ -57,23 +59,6 @@ pub struct EvalArgs {
     force: bool,
 }
 
-/// The default model for a camera: `models/<kind>.json` under the current directory, else
-/// under the source tree this binary was built from.
-pub fn default_model(layout: PixelLayout) -> PathBuf {
-    let name = if layout.eyes() == 2 {
-        "stereo.json"
-    } else {
-        "mono.json"
-    };
-    let here = Path::new("models").join(name);
-    if here.exists() {
-        return here;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join(name)
-}
-
 /// Scores `estimate` on every frame of `ds`.
 fn score(ds: &Dataset, method: &str, mut estimate: impl FnMut(usize) -> Curve) -> BendingRow {
     let mut errors: Vec<CurveError> = Vec::with_capacity(ds.frames.len());
@@ -92,7 +77,12 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let clahe = a.clahe.map(|c| (c > 0.0).then_some(c));
     let ds = Dataset::load(&a.recordings, clahe, &mut || bar.inc(1))?;
     bar.finish_and_clear();
-    let path = a.model.clone().unwrap_or_else(|| default_model(ds.layout));
+    // The model `replay` and `serve` would pick for the first recording (its camera, and
+    // `stereo-led.json` for LED light), so that scores match what the daemon reports.
+    let path = match &a.model {
+        Some(p) => p.clone(),
+        None => default_model_path(&RecordingReader::open(&a.recordings[0])?.header()),
+    };
     let model = Model::load(&path)?;
     model.check_camera(&CameraKey::of(&ds), &path)?;
     if ds.frames.is_empty() {
