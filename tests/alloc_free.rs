@@ -251,11 +251,7 @@ fn estimation_allocates_nothing_per_frame_after_the_first() {
     use inflink::estimate::dataset::Dataset;
     use inflink::estimate::model::{Model, TrainOptions};
     use inflink::estimate::whole::Scratch;
-    let rec = |n: &str| {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("recordings")
-            .join(n)
-    };
+    let rec = crate::util::recording;
     let train = Dataset::load(&[rec("stereo-multi.mcap")], None, &mut || {}).unwrap();
     let o = TrainOptions {
         seed: 1,

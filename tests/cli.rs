@@ -372,11 +372,7 @@ fn features_equalises_an_led_recording_unless_told_not_to() {
 
 #[test]
 fn eval_picks_the_default_model_replay_picks_for_the_light() {
-    let rec = |name: &str| {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("recordings")
-            .join(name)
-    };
+    let rec = crate::util::recording;
     for (name, model) in [
         ("stereo-led.mcap", "stereo-led.json"),
         ("stereo-rest.mcap", "stereo.json"),

@@ -2,6 +2,7 @@
 //! disconnects, stalls, short and corrupt frames are counted and reported, nothing is lost
 //! silently, and streaming resumes after a disconnect without a restart.
 
+use crate::util::recording;
 use inflink::daemon::ring::{PARK, Parker};
 use inflink::daemon::{Engine, EngineOptions, FrameWait, SourceState};
 use inflink::estimate::model::{Model, default_model_path};
@@ -10,12 +11,6 @@ use inflink::source::{FaultPlan, FaultySource, ReplayOptions, ReplaySource, Sour
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-fn recording(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("recordings")
-        .join(name)
-}
 
 fn pipeline(source: &dyn Source) -> Pipeline {
     let h = &source.info().header;

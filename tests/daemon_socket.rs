@@ -2,6 +2,7 @@
 //! directory, spoken to over the protocol: greeting, requests, errors, many clients, a
 //! stalled client, abuse, shutdown.
 
+use crate::util::recording;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
@@ -12,12 +13,6 @@ struct Daemon {
     child: Child,
     sock: PathBuf,
     _dir: tempfile::TempDir,
-}
-
-fn recording(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("recordings")
-        .join(name)
 }
 
 impl Daemon {

@@ -17,6 +17,13 @@ pub fn tempdir() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// A bundled recording, `recordings/NAME`.
+pub fn recording(name: &str) -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("recordings")
+        .join(name)
+}
+
 /// The built `inflink` binary.
 pub fn bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_inflink"))
