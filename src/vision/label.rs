@@ -411,8 +411,30 @@ impl Labeller {
     /// labelling of its gaps ([`Labeller::label_gaps`]) the row's gap `k` lies just after its
     /// run `k - 1`, else just after its run `k`.
     #[inline]
-    pub(crate) fn starts_with_gap(&self, y: usize) -> bool {
+    fn starts_with_gap(&self, y: usize) -> bool {
         self.row_runs(y).first().is_none_or(|r| r.x0 > 0)
+    }
+
+    /// In `gaps`, the labelling of this one's gaps ([`Labeller::label_gaps`]): the index among
+    /// its runs of the gap just after run `run` (an index among this labelling's runs) of row
+    /// `y`. With `run` the row's first run, that is where the row's gaps after runs start.
+    #[inline]
+    pub(crate) fn gap_after(&self, gaps: &Labeller, y: usize, run: usize) -> usize {
+        gaps.row_start(y) + (run - self.row_start(y)) + usize::from(self.starts_with_gap(y))
+    }
+
+    /// As [`Labeller::gap_after`], the gap just before run `run` of row `y`, which must not
+    /// start at the row's first pixel.
+    #[inline]
+    pub(crate) fn gap_before(&self, gaps: &Labeller, y: usize, run: usize) -> usize {
+        self.gap_after(gaps, y, run) - 1
+    }
+
+    /// The run of this labelling just before gap `gap` (an index among the runs of `gaps`, the
+    /// labelling of this one's gaps) of row `y`, which must not start at the row's first pixel.
+    #[inline]
+    pub(crate) fn run_before(&self, gaps: &Labeller, y: usize, gap: usize) -> usize {
+        self.row_start(y) + (gap - gaps.row_start(y)) - usize::from(self.starts_with_gap(y))
     }
 
     /// The index among all runs of the last call (rows in order) of row `y`'s first run.

@@ -282,11 +282,8 @@ impl Identifier {
                 // A component's holes follow its outer boundary in the tracer's list: only
                 // they are looked at, not every boundary of the frame at each step (an LED
                 // frame has over a thousand, a walk a dozen steps).
-                let next = boundaries[light + 1..]
-                    .iter()
-                    .take_while(|b| b.kind == BoundaryKind::Hole)
-                    .enumerate()
-                    .map(|(k, _)| light + 1 + k)
+                let next = (light + 1..boundaries.len())
+                    .take_while(|&h| boundaries[h].kind == BoundaryKind::Hole)
                     .filter(|&h| best_child[h] != usize::MAX)
                     .map(|h| (h, best_child[h]))
                     .max_by(|a, b| enclosed(a.1).total_cmp(&enclosed(b.1)));

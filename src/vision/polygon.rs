@@ -121,11 +121,11 @@ impl PolygonSweep {
             if s == e {
                 continue;
             }
-            // A strip with a pair has a run in each row. The gap after a row's run `k` is
-            // that row's gap `k`, or `k + 1` when the row starts with a gap.
+            // A strip with a pair has a run in each row: where each row's gaps after its runs
+            // start, by index among the dark labelling's runs.
             let gaps = [
-                bg.row_start(y - 1) + usize::from(fg.starts_with_gap(y - 1)),
-                bg.row_start(y) + usize::from(fg.starts_with_gap(y)),
+                fg.gap_after(bg, y - 1, fg.row_start(y - 1)),
+                fg.gap_after(bg, y, fg.row_start(y)),
             ];
             let label = |q: &Quad| {
                 let piece = if q.piece == NO_PIECE {

@@ -169,9 +169,7 @@ impl Tracer {
         let (fg, bg) = (&self.fg, &self.bg);
         for h in bg.components().iter().filter(|h| !h.touches_border) {
             // The light run west of the hole's first gap, found by index, not searched for.
-            let y = h.first_pixel.1 as usize;
-            let k = bg.first_run(h.label) - bg.row_start(y);
-            let west = fg.row_start(y) + k - usize::from(fg.starts_with_gap(y));
+            let west = fg.run_before(bg, h.first_pixel.1 as usize, bg.first_run(h.label));
             let component = fg.label_of_run(west);
             self.hole_count[component as usize + 1] += 1;
             self.holes.push((component, h.label));
@@ -232,13 +230,14 @@ impl Tracer {
         }
         // A component whose first pixel has a hole to its west sits inside that hole.
         for (k, c) in self.fg.components().iter().enumerate() {
-            let (x, y) = (c.first_pixel.0, c.first_pixel.1 as usize);
+            let (x, y) = c.first_pixel;
             if x == 0 {
                 continue;
             }
             // The gap west of the component's first run, by index as for the holes above.
-            let r = self.fg.first_run(c.label) - self.fg.row_start(y);
-            let gap = self.bg.row_start(y) + r + usize::from(self.fg.starts_with_gap(y)) - 1;
+            let gap = self
+                .fg
+                .gap_before(&self.bg, y as usize, self.fg.first_run(c.label));
             let west = self.bg.label_of_run(gap) as usize;
             if let Some(&Some(hb)) = self.hole_boundary.get(west) {
                 self.boundaries[self.outer_of[k]].parent = Some(hb);
