@@ -22,7 +22,10 @@ pub struct Clahe {
     /// Per column segment of the current band of rows, its four tiles' table entries for
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
-    hist: Vec<u32>,
+    /// Each tile's sub-histograms (see [`count_band`]) for a band of tile rows, in 16 or
+    /// 32 bits by the tile's area.
+    hist16: Vec<u16>,
+    hist32: Vec<u32>,
     /// Where the CPU looks bytes up in registers (AVX-512 VBMI): then the blend reads the
     /// four tiles' tables directly and needs no `quads`.
     vbmi: Option<Vbmi>,
@@ -49,7 +52,8 @@ impl Clahe {
             xa: Vec::new(),
             xa1: Vec::new(),
             quads: Vec::new(),
-            hist: Vec::new(),
+            hist16: Vec::new(),
+            hist32: Vec::new(),
             vbmi: Vbmi::detect(),
         }
     }
@@ -88,36 +92,38 @@ impl Clahe {
             0
         };
         let lut_scale = 255.0f32 / area as f32;
-        self.hist.clear();
-        self.hist.resize(tx * 2 * 256, 0);
+        // Counts fit in 16 bits in any tile of fewer than 2^16 pixels (80 by 30 on a stereo
+        // eye): half the cache of 32-bit ones for the band's sub-histograms.
+        let small = area <= usize::from(u16::MAX);
+        if small {
+            self.hist16.resize(tx * SUBS * 256, 0);
+        } else {
+            self.hist32.resize(tx * SUBS * 256, 0);
+        }
         for j in 0..ty {
             // One sweep over the band of tile row `j`, row by row, in the order the image lies
             // in memory (tile by tile, each tile's rows far apart, made a stereo frame not yet
-            // in cache a third slower); even and odd pixels count into separate histograms, so
-            // runs of equal pixels do not wait on each other's increments (four, 32 KiB for a
-            // band, crowd the cache and were slower too).
-            self.hist.fill(0);
-            for y in j * th..(j + 1) * th {
-                let row = &lut_src[y * lut_w..y * lut_w + tx * tw];
-                for (seg, h) in row.chunks_exact(tw).zip(self.hist.chunks_exact_mut(512)) {
-                    let (even, odd) = h.split_at_mut(256);
-                    let mut pairs = seg.chunks_exact(2);
-                    for p in &mut pairs {
-                        even[usize::from(p[0])] += 1;
-                        odd[usize::from(p[1])] += 1;
-                    }
-                    for &v in pairs.remainder() {
-                        even[usize::from(v)] += 1;
-                    }
-                }
+            // in cache a third slower).
+            let rows = (j * th..(j + 1) * th).map(|y| &lut_src[y * lut_w..y * lut_w + tx * tw]);
+            if small {
+                count_band(rows, tw, &mut self.hist16);
+            } else {
+                count_band(rows, tw, &mut self.hist32);
             }
             for i in 0..tx {
-                let h = &self.hist[i * 512..(i + 1) * 512];
                 // 32-bit counts (a tile has fewer than 2^31 pixels), so that the clipping
                 // below runs in vector registers.
                 let mut hist = [0i32; 256];
-                for (k, o) in hist.iter_mut().enumerate() {
-                    *o = (h[k] + h[256 + k]) as i32;
+                if small {
+                    sum_subs(
+                        &self.hist16[i * SUBS * 256..(i + 1) * SUBS * 256],
+                        &mut hist,
+                    );
+                } else {
+                    sum_subs(
+                        &self.hist32[i * SUBS * 256..(i + 1) * SUBS * 256],
+                        &mut hist,
+                    );
                 }
                 if clip > 0 {
                     let clip = clip.min(i64::from(i32::MAX)) as i32;
@@ -221,6 +227,48 @@ impl Clahe {
                 }
             }
         }
+    }
+}
+
+/// Sub-histograms a tile's pixels are counted into, so that runs of equal pixels (most of a
+/// dim LED frame) do not wait on each other's increments: with two the tile histograms took
+/// twice as long.
+const SUBS: usize = 4;
+
+/// A sub-histogram's count: `u16` or `u32`.
+trait Count: Copy + Default + From<u8> + Into<u32> + std::ops::AddAssign {}
+impl Count for u16 {}
+impl Count for u32 {}
+
+/// Counts the pixels of one band of tile rows into `hist`, [`SUBS`] sub-histograms of 256
+/// levels per tile: each row of `rows` is the band's tiles side by side, `tw` pixels each,
+/// read eight bytes at a time, the `k`-th byte of a word counted in sub-histogram `k % SUBS`.
+/// The counts must not overflow `T` (a tile of fewer than `T::MAX` pixels).
+fn count_band<'a, T: Count>(rows: impl Iterator<Item = &'a [u8]>, tw: usize, hist: &mut [T]) {
+    hist.fill(T::default());
+    let one = T::from(1);
+    for row in rows {
+        for (seg, h) in row.chunks_exact(tw).zip(hist.chunks_exact_mut(SUBS * 256)) {
+            let h: &mut [T; SUBS * 256] = h.try_into().expect("a tile's sub-histograms");
+            let mut words = seg.chunks_exact(8);
+            for word in &mut words {
+                let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
+                for k in 0..8 {
+                    h[(k % SUBS) * 256 + ((w >> (8 * k)) & 255) as usize] += one;
+                }
+            }
+            for (k, &v) in words.remainder().iter().enumerate() {
+                h[(k % SUBS) * 256 + usize::from(v)] += one;
+            }
+        }
+    }
+}
+
+/// One tile's histogram from its [`SUBS`] sub-histograms.
+fn sum_subs<T: Count>(subs: &[T], hist: &mut [i32; 256]) {
+    for (k, o) in hist.iter_mut().enumerate() {
+        // At most the tile's area, which is below 2^31.
+        *o = (0..SUBS).map(|s| subs[s * 256 + k].into()).sum::<u32>() as i32;
     }
 }
 
@@ -537,6 +585,23 @@ mod tests {
         let mut c = Clahe::new(2.0, 2, 2);
         c.apply(&[100; 16 * 8], 16, 8, &mut out);
         assert!(out.iter().all(|&v| v == out[0]) && out[0] < 255 && out[0] > 0);
+    }
+
+    #[test]
+    fn tiles_too_big_for_sixteen_bit_counts_are_counted_in_full() {
+        // One 600 x 600 tile, seven pixels in eight at one level (so more of them in each
+        // sub-histogram than a 16-bit count holds), no clipping: each level maps to 255 times
+        // the share of pixels at or below it, rounded.
+        let (w, h) = (600, 600);
+        let img: Vec<u8> = (0..w * h)
+            .map(|i| if i % 8 == 0 { 40 } else { 90 })
+            .collect();
+        let mut out = Vec::new();
+        Clahe::new(0.0, 1, 1).apply(&img, w, h, &mut out);
+        let low = (255.0f64 / 8.0).round() as u8;
+        for (&v, &o) in img.iter().zip(&out) {
+            assert_eq!(o, if v == 40 { low } else { 255 });
+        }
     }
 
     #[test]

@@ -2,21 +2,27 @@
 
 /// The 256-bin histogram of an 8-bit image.
 pub fn histogram(pixels: &[u8]) -> [u32; 256] {
-    // Four sub-histograms break the store-to-load dependency on runs of equal pixels.
-    let mut h = [[0u32; 256]; 4];
-    let mut chunks = pixels.chunks_exact(4);
-    for c in &mut chunks {
-        h[0][c[0] as usize] += 1;
-        h[1][c[1] as usize] += 1;
-        h[2][c[2] as usize] += 1;
-        h[3][c[3] as usize] += 1;
-    }
-    for &p in chunks.remainder() {
-        h[0][p as usize] += 1;
-    }
+    // Eight sub-histograms, byte `k` of each 8-byte word counted in the `k`-th, break the
+    // store-to-load dependency on runs of equal pixels (most of a uniformly lit eye; with
+    // four it took a fifth longer). In 16 bits (4 KiB, not 8) over blocks short enough that
+    // no count overflows.
+    const SUBS: usize = 8;
     let mut out = [0u32; 256];
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = h[0][i] + h[1][i] + h[2][i] + h[3][i];
+    for block in pixels.chunks(SUBS * usize::from(u16::MAX)) {
+        let mut h = [[0u16; 256]; SUBS];
+        let mut words = block.chunks_exact(8);
+        for word in &mut words {
+            let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
+            for (k, sub) in h.iter_mut().enumerate() {
+                sub[((w >> (8 * k)) & 255) as usize] += 1;
+            }
+        }
+        for &p in words.remainder() {
+            out[usize::from(p)] += 1;
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            *o += h.iter().map(|sub| u32::from(sub[i])).sum::<u32>();
+        }
     }
     out
 }
@@ -88,5 +94,14 @@ mod tests {
         let h = histogram(&img);
         assert_eq!(h.iter().sum::<u32>(), 1001);
         assert_eq!(h[0], img.iter().filter(|&&v| v == 0).count() as u32);
+    }
+
+    #[test]
+    fn counts_past_a_sixteen_bit_sub_histogram_are_kept() {
+        // More equal pixels than eight 16-bit counts hold, and an odd tail.
+        let img = vec![200u8; 8 * 65_535 + 8 * 70_000 + 5];
+        let h = histogram(&img);
+        assert_eq!(h[200], img.len() as u32);
+        assert_eq!(h.iter().sum::<u32>(), img.len() as u32);
     }
 }
