@@ -7,6 +7,8 @@
 //! of the four nearest tiles' LUTs in single precision. Buffers live in the struct, so applying
 //! it to frame after frame allocates nothing.
 
+use super::otsu::{Count, count_bytes};
+
 /// A CLAHE operator with its scratch space.
 #[derive(Debug, Clone)]
 pub struct Clahe {
@@ -22,10 +24,12 @@ pub struct Clahe {
     /// Per column segment of the current band of rows, its four tiles' table entries for
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
-    /// Each tile's sub-histograms (see [`count_band`]) for a band of tile rows, in 16 or
-    /// 32 bits by the tile's area.
-    hist16: Vec<u16>,
-    hist32: Vec<u32>,
+    /// Each tile's sub-histograms for a band of tile rows (see [`band_histograms`]), in 16
+    /// or 32 bits by the tile's area.
+    subs16: Vec<[[u16; 256]; SUBS]>,
+    subs32: Vec<[[u32; 256]; SUBS]>,
+    /// The band's tile histograms.
+    band: Vec<[i32; 256]>,
     /// Where the CPU looks bytes up in registers (AVX-512 VBMI): then the blend reads the
     /// four tiles' tables directly and needs no `quads`.
     vbmi: Option<Vbmi>,
@@ -52,8 +56,9 @@ impl Clahe {
             xa: Vec::new(),
             xa1: Vec::new(),
             quads: Vec::new(),
-            hist16: Vec::new(),
-            hist32: Vec::new(),
+            subs16: Vec::new(),
+            subs32: Vec::new(),
+            band: Vec::new(),
             vbmi: Vbmi::detect(),
         }
     }
@@ -95,36 +100,19 @@ impl Clahe {
         // Counts fit in 16 bits in any tile of fewer than 2^16 pixels (80 by 30 on a stereo
         // eye): half the cache of 32-bit ones for the band's sub-histograms.
         let small = area <= usize::from(u16::MAX);
-        if small {
-            self.hist16.resize(tx * SUBS * 256, 0);
-        } else {
-            self.hist32.resize(tx * SUBS * 256, 0);
-        }
+        self.band.resize(tx, [0; 256]);
         for j in 0..ty {
             // One sweep over the band of tile row `j`, row by row, in the order the image lies
             // in memory (tile by tile, each tile's rows far apart, made a stereo frame not yet
             // in cache a third slower).
             let rows = (j * th..(j + 1) * th).map(|y| &lut_src[y * lut_w..y * lut_w + tx * tw]);
             if small {
-                count_band(rows, tw, &mut self.hist16);
+                band_histograms(rows, tw, &mut self.subs16, &mut self.band);
             } else {
-                count_band(rows, tw, &mut self.hist32);
+                band_histograms(rows, tw, &mut self.subs32, &mut self.band);
             }
             for i in 0..tx {
-                // 32-bit counts (a tile has fewer than 2^31 pixels), so that the clipping
-                // below runs in vector registers.
-                let mut hist = [0i32; 256];
-                if small {
-                    sum_subs(
-                        &self.hist16[i * SUBS * 256..(i + 1) * SUBS * 256],
-                        &mut hist,
-                    );
-                } else {
-                    sum_subs(
-                        &self.hist32[i * SUBS * 256..(i + 1) * SUBS * 256],
-                        &mut hist,
-                    );
-                }
+                let mut hist = self.band[i];
                 if clip > 0 {
                     let clip = clip.min(i64::from(i32::MAX)) as i32;
                     // Without a branch per level (whether a level is over the limit is as
@@ -235,40 +223,28 @@ impl Clahe {
 /// twice as long.
 const SUBS: usize = 4;
 
-/// A sub-histogram's count: `u16` or `u32`.
-trait Count: Copy + Default + From<u8> + Into<u32> + std::ops::AddAssign {}
-impl Count for u16 {}
-impl Count for u32 {}
-
-/// Counts the pixels of one band of tile rows into `hist`, [`SUBS`] sub-histograms of 256
-/// levels per tile: each row of `rows` is the band's tiles side by side, `tw` pixels each,
-/// read eight bytes at a time, the `k`-th byte of a word counted in sub-histogram `k % SUBS`.
-/// The counts must not overflow `T` (a tile of fewer than `T::MAX` pixels).
-fn count_band<'a, T: Count>(rows: impl Iterator<Item = &'a [u8]>, tw: usize, hist: &mut [T]) {
-    hist.fill(T::default());
-    let one = T::from(1);
+/// The histograms of one band of tile rows, in `band` (one per tile; in 32 bits, a tile
+/// having fewer than 2^31 pixels, so that the clipping runs in vector registers): each row of
+/// `rows` is the band's tiles side by side, `tw` pixels each, counted into `subs`. The counts
+/// must not overflow `T` (a tile of fewer than `T::MAX` pixels).
+fn band_histograms<'a, T: Count>(
+    rows: impl Iterator<Item = &'a [u8]>,
+    tw: usize,
+    subs: &mut Vec<[[T; 256]; SUBS]>,
+    band: &mut [[i32; 256]],
+) {
+    subs.clear();
+    subs.resize(band.len(), [[T::default(); 256]; SUBS]);
     for row in rows {
-        for (seg, h) in row.chunks_exact(tw).zip(hist.chunks_exact_mut(SUBS * 256)) {
-            let h: &mut [T; SUBS * 256] = h.try_into().expect("a tile's sub-histograms");
-            let mut words = seg.chunks_exact(8);
-            for word in &mut words {
-                let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
-                for k in 0..8 {
-                    h[(k % SUBS) * 256 + ((w >> (8 * k)) & 255) as usize] += one;
-                }
-            }
-            for (k, &v) in words.remainder().iter().enumerate() {
-                h[(k % SUBS) * 256 + usize::from(v)] += one;
-            }
+        for (seg, h) in row.chunks_exact(tw).zip(subs.iter_mut()) {
+            count_bytes(seg, h);
         }
     }
-}
-
-/// One tile's histogram from its [`SUBS`] sub-histograms.
-fn sum_subs<T: Count>(subs: &[T], hist: &mut [i32; 256]) {
-    for (k, o) in hist.iter_mut().enumerate() {
-        // At most the tile's area, which is below 2^31.
-        *o = (0..SUBS).map(|s| subs[s * 256 + k].into()).sum::<u32>() as i32;
+    for (hist, h) in band.iter_mut().zip(subs.iter()) {
+        for (k, o) in hist.iter_mut().enumerate() {
+            // At most the tile's area, which is below 2^31.
+            *o = h.iter().map(|sub| sub[k].into()).sum::<u32>() as i32;
+        }
     }
 }
 

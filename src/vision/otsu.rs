@@ -2,29 +2,42 @@
 
 /// The 256-bin histogram of an 8-bit image.
 pub fn histogram(pixels: &[u8]) -> [u32; 256] {
-    // Eight sub-histograms, byte `k` of each 8-byte word counted in the `k`-th, break the
-    // store-to-load dependency on runs of equal pixels (most of a uniformly lit eye; with
-    // four it took a fifth longer). In 16 bits (4 KiB, not 8) over blocks short enough that
-    // no count overflows.
+    // Eight sub-histograms (with four it took a fifth longer on a uniformly lit eye), in 16
+    // bits (4 KiB, not 8) over blocks short enough that no count overflows.
     const SUBS: usize = 8;
     let mut out = [0u32; 256];
     for block in pixels.chunks(SUBS * usize::from(u16::MAX)) {
         let mut h = [[0u16; 256]; SUBS];
-        let mut words = block.chunks_exact(8);
-        for word in &mut words {
-            let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
-            for (k, sub) in h.iter_mut().enumerate() {
-                sub[((w >> (8 * k)) & 255) as usize] += 1;
-            }
-        }
-        for &p in words.remainder() {
-            out[usize::from(p)] += 1;
-        }
+        count_bytes(block, &mut h);
         for (i, o) in out.iter_mut().enumerate() {
             *o += h.iter().map(|sub| u32::from(sub[i])).sum::<u32>();
         }
     }
     out
+}
+
+/// A sub-histogram's count: `u16` or `u32`.
+pub(crate) trait Count: Copy + Default + From<u8> + Into<u32> + std::ops::AddAssign {}
+impl Count for u16 {}
+impl Count for u32 {}
+
+/// Adds `bytes` to the sub-histograms `h`, read eight bytes at a time, the `k`-th byte of a
+/// word counted in sub-histogram `k % S`: runs of equal bytes (most of a camera image) then
+/// do not wait on each other's increments. The counts must not overflow `T` (at most
+/// `T::MAX` bytes for each sub-histogram).
+#[inline(always)]
+pub(crate) fn count_bytes<T: Count, const S: usize>(bytes: &[u8], h: &mut [[T; 256]; S]) {
+    let one = T::from(1);
+    let mut words = bytes.chunks_exact(8);
+    for word in &mut words {
+        let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
+        for k in 0..8 {
+            h[k % S][((w >> (8 * k)) & 255) as usize] += one;
+        }
+    }
+    for (k, &v) in words.remainder().iter().enumerate() {
+        h[k % S][usize::from(v)] += one;
+    }
 }
 
 /// Otsu's threshold of a histogram: the level `t` maximising the between-class variance of
