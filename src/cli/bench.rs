@@ -85,6 +85,9 @@ struct BenchReport {
     client_states_received: Vec<u64>,
     latency_us: LatencyReport,
     peak_rss_mb: f64,
+    /// CPU time the hypervisor ran something else on this machine's CPUs during the run
+    /// (Linux's steal time, all CPUs), ms; `None` where /proc/stat does not tell.
+    steal_ms: Option<f64>,
 }
 
 /// The plot's resolution in nines (a point every 0.02: 150 from the smallest sample to
@@ -128,6 +131,27 @@ fn peak_rss_mb() -> f64 {
                 .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
         })
         .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// Linux's steal time (all CPUs) so far, ms: time a virtual machine's CPUs were ready to run
+/// but the hypervisor ran something else. A run that lost some has latency outliers no
+/// code in the guest can prevent, so the report gives it beside the percentiles.
+fn steal_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    steal_ticks(&stat).map(|t| t as f64 * 1000.0 / USER_HZ)
+}
+
+/// The unit of /proc/stat's times, fixed by the kernel's ABI (proc(5)) at 100 a second on
+/// the architectures inflink runs on.
+const USER_HZ: f64 = 100.0;
+
+/// The steal field (the eighth number) of the all-CPUs `cpu` line of /proc/stat's text; `None`
+/// for a kernel too old to count it (before 2.6.11) or text that is not /proc/stat's.
+fn steal_ticks(stat: &str) -> Option<u64> {
+    let line = stat
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("cpu"))?;
+    line.split_whitespace().nth(8)?.parse().ok()
 }
 
 fn default_input() -> PathBuf {
@@ -199,9 +223,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         },
     );
     let bar = super::counter("benchmarking", "states");
+    let steal_before = steal_ms();
     let started = Instant::now();
     server.run_until(&mut engine, &stop, &mut notify, None, Some(a.frames))?;
     let seconds = started.elapsed().as_secs_f64();
+    let steal = steal_before.zip(steal_ms()).map(|(a, b)| b - a);
     bar.finish_and_clear();
     let shared = engine.shared.clone();
     let e2e = server.end_to_end().clone();
@@ -238,6 +264,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         client_states_received: received,
         latency_us,
         peak_rss_mb: peak_rss_mb(),
+        steal_ms: steal,
     };
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
@@ -275,6 +302,18 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         );
     }
     outln!("  peak resident memory {:.1} MiB", r.peak_rss_mb);
+    if let Some(ms) = r.steal_ms {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let share = 100.0 * ms / (r.seconds * 1000.0 * cpus as f64);
+        outln!(
+            "  steal time {ms:.0} ms ({share:.1} % of {cpus} CPUs' time): the hypervisor ran other work{}",
+            if ms > 0.0 {
+                "; latency outliers in this run may be its"
+            } else {
+                ""
+            }
+        );
+    }
     if let Some(path) = plotted {
         outln!("wrote {}", path.display());
     }
@@ -305,4 +344,23 @@ fn write_plot(
     );
     let c = latency_by_percentile(title, &curves).render(900, 560);
     super::write_png(path, c.width as u32, c.height as u32, true, &c.rgb, a.force)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::steal_ticks;
+
+    #[test]
+    fn steal_is_the_eighth_time_of_the_all_cpus_line() {
+        // The start of a real /proc/stat (Linux 6.1, two CPUs).
+        let stat = "cpu  10515889 4568 770579 5517931 23832 0 8328 182946 0 0\n\
+                    cpu0 5257944 2284 385289 2758965 11916 0 4164 91473 0 0\n\
+                    cpu1 5257945 2284 385290 2758966 11916 0 4164 91473 0 0\n\
+                    intr 123 0 0\n";
+        assert_eq!(steal_ticks(stat), Some(182_946));
+        // A kernel before steal was counted has only four or seven fields.
+        assert_eq!(steal_ticks("cpu  1 2 3 4\ncpu0 1 2 3 4\n"), None);
+        assert_eq!(steal_ticks("cpu0 1 2 3 4 5 6 7 8\n"), None);
+        assert_eq!(steal_ticks(""), None);
+    }
 }

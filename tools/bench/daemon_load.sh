@@ -3,7 +3,8 @@
 # (115 fps for the bundled stereo recordings), CLIENTS watching clients as separate processes
 # (`inflink query watch`), then the daemon's own ?STATS; (end-to-end latency percentiles: frame
 # arrival to the state written to each client's socket; drops), its peak resident memory, and
-# how many states each client received.
+# how many states each client received, and the steal time during the run (CPU time the
+# hypervisor gave other guests: on a shared virtual machine the p99 misses come with it).
 #
 # Usage: [INFLINK=BINARY] [WAIT=park|spin] [PARALLEL_EYES=true|false] [RT=PRIORITY] tools/bench/daemon_load.sh [CLIENTS=16] [SECONDS=20] [RECORDING=recordings/stereo-multi.mcap]
 # INFLINK runs that binary (both daemon and clients) instead of building target/release/inflink,
@@ -46,9 +47,14 @@ for _ in $(seq 100); do [[ -S $sock ]] && break; sleep 0.1; done
 for i in $(seq "$clients"); do
   "$bin" query --socket "$sock" --timeout 0 watch >"$dir/client$i.jsonl" &
 done
+steal() { awk '$1 == "cpu" { print $9 }' /proc/stat; }
+steal0=$(steal)
 sleep "$seconds"
+steal1=$(steal)
 "$bin" query --socket "$sock" stats --pretty
 grep VmHWM "/proc/$daemon/status"
+# /proc/stat counts in USER_HZ, 100 a second.
+echo "steal: $(( (steal1 - steal0) * 10 )) ms of the CPUs' time during the ${seconds} s"
 kill -TERM "$daemon"
 wait "$daemon"
 for i in $(seq "$clients"); do

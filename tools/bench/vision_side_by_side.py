@@ -6,6 +6,8 @@ criterion, one thread) and OpenCV's equivalent calls (`opencv_vision.py`'s, one 
 same 30 frames of `stereo-multi` (uniform light) and `stereo-led` (CLAHE 40), so that both see
 the same spell of the host's load; prints each round's medians and their ratio, then the median
 over the rounds beside the targets (0.3 and 0.8 ms a stereo frame, at most half of OpenCV's).
+Each round also gives the host's steal time during it (on a virtual machine, CPU time the
+hypervisor gave other guests; a round that lost much ran slow on both sides).
 
     pip install opencv-python-headless mcap zstandard lz4 numpy
     python3 tools/bench/vision_side_by_side.py [--rounds 6] [--json]
@@ -75,6 +77,20 @@ def opencv_median(frames, clip, seconds):
     return statistics.median(times) * 1e3
 
 
+def steal_ms():
+    """Linux's steal time so far (all CPUs, ms): CPU time the hypervisor gave other guests.
+    A round that lost some ran partly on a slower, shared machine; None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                fields = line.split()
+                if fields and fields[0] == "cpu" and len(fields) > 8:
+                    return int(fields[8]) * 10  # USER_HZ, 100 a second
+    except OSError:
+        pass
+    return None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=6, help="alternations of the two sides")
@@ -85,16 +101,22 @@ def main():
     exe = bench_executable()
     frames = [eyes(os.path.join(ROOT, rec), 30) for _, rec, _, _ in ROWS]
     rounds = []
+    steals = []
     for r in range(a.rounds):
+        before = steal_ms()
         ours = inflink_medians(exe, a.seconds)
         theirs = [opencv_median(f, clip, a.seconds) for f, (_, _, clip, _) in zip(frames, ROWS)]
+        after = steal_ms()
+        steal = after - before if None not in (before, after) else None
+        steals.append(steal)
         rounds.append((ours, theirs))
         if not a.json:
             cells = "  ".join(
                 f"{row.split(', ', 1)[1]}: {o:.3f} / {t:.2f} ms ({o / t:.3f})"
                 for (row, *_), o, t in zip(ROWS, ours, theirs)
             )
-            print(f"round {r + 1}: {cells}", flush=True)
+            lost = "" if steal is None else f"  steal {steal} ms"
+            print(f"round {r + 1}: {cells}{lost}", flush=True)
     summary = []
     for k, (row, rec, clip, target) in enumerate(ROWS):
         ours = statistics.median(x[0][k] for x in rounds)
@@ -108,7 +130,8 @@ def main():
             "target_ms": target, "met_ms": ours <= target, "met_ratio": ratio <= 0.5,
         })
     if a.json:
-        print(json.dumps({"opencv": cv2.__version__, "rounds": a.rounds, "rows": summary}, indent=2))
+        print(json.dumps({"opencv": cv2.__version__, "rounds": a.rounds, "steal_ms_rounds": steals,
+                          "rows": summary}, indent=2))
         return
     print(f"median over {a.rounds} rounds (inflink / OpenCV {cv2.__version__}, ratio), targets:")
     for s in summary:
