@@ -305,10 +305,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     if let Some(ms) = r.steal_ms {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
         let share = 100.0 * ms / (r.seconds * 1000.0 * cpus as f64);
+        // A few ticks are the hypervisor's housekeeping; a percent or more slows a run visibly.
         outln!(
-            "  steal time {ms:.0} ms ({share:.1} % of {cpus} CPUs' time): the hypervisor ran other work{}",
-            if ms > 0.0 {
-                "; latency outliers in this run may be its"
+            "  steal time {ms:.0} ms ({share:.1} % of {cpus} CPUs' time, given by the hypervisor to other work){}",
+            if share >= 1.0 {
+                ": latency outliers in this run may come from it"
             } else {
                 ""
             }
