@@ -550,6 +550,40 @@ fn bench_serves_every_state_to_every_client() {
 }
 
 #[test]
+fn bench_of_a_damaged_recording_says_what_is_wrong_and_never_waits_for_ever() {
+    let dir = tempdir();
+    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
+    // Cut inside the first chunk of frames: not one frame left.
+    let none = dir.path().join("none.mcap");
+    std::fs::write(&none, &whole[..100_000]).unwrap();
+    let limit = std::time::Duration::from_secs(60);
+    let (ok, _, err) =
+        crate::util::run_within(&["bench", none.to_str().unwrap(), "--frames", "10"], limit);
+    assert!(!ok);
+    assert!(
+        err.contains("before giving a single frame") && err.contains("cut off"),
+        "{err}"
+    );
+    // Cut halfway: the frames before the damage are measured, and the damage is reported.
+    let half = dir.path().join("half.mcap");
+    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
+    let (ok, out, err) = crate::util::run_within(
+        &["bench", half.to_str().unwrap(), "--frames", "40", "--json"],
+        limit,
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["states"], 40, "{v}");
+    let problems = v["problems"].as_array().unwrap();
+    assert!(
+        problems
+            .iter()
+            .any(|p| p.as_str().unwrap().contains("cut off")),
+        "{v}"
+    );
+}
+
+#[test]
 fn bench_plots_latency_against_percentile_as_far_as_the_samples_reach() {
     let dir = tempdir();
     let png = dir.path().join("latency.png");

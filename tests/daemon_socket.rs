@@ -271,6 +271,70 @@ fn watch_streams_every_state_in_order_and_stops_when_asked() {
 }
 
 #[test]
+fn a_watcher_of_an_ended_replay_is_told_at_once_why_no_state_comes() {
+    // Lossless, not looped: the 30 frames are gone long before anyone watches.
+    let d = Daemon::start(
+        &format!(
+            "spec = \"replay:{}\"\nrealtime = false\nloop = false",
+            recording("stereo-rest.mcap").display()
+        ),
+        "",
+    );
+    let mut c = d.client();
+    c.expect("VERSION");
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        c.send("?DEVICES;");
+        if c.expect("DEVICES")["devices"][0]["state"] == "ended" {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the replay never ended"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    c.send("?WATCH={\"enable\":true}");
+    assert_eq!(c.expect("WATCH")["enable"], true);
+    // The very next line, not a timeout.
+    let v = c.next().unwrap();
+    assert_eq!(
+        (&v["class"], &v["state"]),
+        (&"STATUS".into(), &"ended".into()),
+        "{v}"
+    );
+    assert!(
+        v["message"].as_str().unwrap().contains("end of recording"),
+        "{v}"
+    );
+    // Asking for the policy again tells nothing new.
+    c.send("?WATCH;");
+    c.expect("WATCH");
+    c.send("?VERSION;");
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    // The reference client stops there too, long before its timeout, saying why.
+    let started = std::time::Instant::now();
+    let sock = d.sock.to_str().unwrap();
+    let args = [
+        "query",
+        "--socket",
+        sock,
+        "watch",
+        "--count",
+        "2",
+        "--timeout",
+        "60",
+    ];
+    let (ok, out, err) = crate::util::run_within(&args, Duration::from_secs(90));
+    assert!(
+        !ok && err.contains("source has ended") && err.contains("0 of the 2"),
+        "{err}"
+    );
+    assert!(out.contains("\"state\":\"ended\""), "{out}");
+    assert!(started.elapsed() < Duration::from_secs(30));
+}
+
+#[test]
 fn many_clients_are_served_at_once() {
     let d = Daemon::looping("");
     let handles: Vec<_> = (0..20)

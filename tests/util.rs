@@ -42,6 +42,45 @@ pub fn run(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// As [`run`], but kills the command and fails the test if it has not exited within
+/// `limit`: for inputs that once made a command wait for ever.
+pub fn run_within(args: &[&str], limit: std::time::Duration) -> (bool, String, String) {
+    use std::io::Read;
+    let mut child = std::process::Command::new(bin())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("inflink {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    // Outputs this small fit the pipes, so the exit did not wait on them.
+    let (mut out, mut err) = (String::new(), String::new());
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    (status.success(), out, err)
+}
+
 /// Projects a link-frame point with the textbook formulas (written out here, independently of
 /// `inflink::camera`): camera axes x right, y down, z forward; equidistant `r = f theta` or
 /// pinhole `r = f tan theta`; `fy` carries the vertical binning.

@@ -85,6 +85,8 @@ struct BenchReport {
     client_states_received: Vec<u64>,
     latency_us: LatencyReport,
     peak_rss_mb: f64,
+    /// What the source found wrong with INPUT (a recording cut off, say).
+    problems: Vec<String>,
     /// CPU time the hypervisor ran something else on this machine's CPUs during the run
     /// (Linux's steal time, all CPUs), ms; `None` where /proc/stat does not tell.
     steal_ms: Option<f64>,
@@ -118,6 +120,9 @@ impl Source for Gated {
             self.open = true;
         }
         self.inner.next_frame(slot)
+    }
+    fn problems(&self) -> Vec<String> {
+        self.inner.problems()
     }
 }
 
@@ -250,7 +255,23 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let states = a.frames.min(c.processed.load(Relaxed));
+    let problems = shared
+        .problems
+        .lock()
+        .map(|p| p.clone())
+        .unwrap_or_default();
+    let processed = c.processed.load(Relaxed);
+    // A looped replay stops only when it has nothing to give: a file with no frame left.
+    if processed == 0 {
+        // The problems name the file themselves.
+        let why = if problems.is_empty() {
+            format!("{} holds no frames", input.display())
+        } else {
+            problems.join("; ")
+        };
+        anyhow::bail!("the replay ended before giving a single frame to measure: {why}");
+    }
+    let states = a.frames.min(processed);
     let r = BenchReport {
         input: input.display().to_string(),
         mode: if a.realtime { "realtime" } else { "lossless" },
@@ -264,6 +285,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         client_states_received: received,
         latency_us,
         peak_rss_mb: peak_rss_mb(),
+        problems,
         steal_ms: steal,
     };
     if a.json {
@@ -302,6 +324,16 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         );
     }
     outln!("  peak resident memory {:.1} MiB", r.peak_rss_mb);
+    for p in &r.problems {
+        outln!("  problem: {p}");
+    }
+    if r.states < a.frames {
+        outln!(
+            "  the source ended after {} of the {} states asked for",
+            r.states,
+            a.frames
+        );
+    }
     if let Some(ms) = r.steal_ms {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
         let share = 100.0 * ms / (r.seconds * 1000.0 * cpus as f64);

@@ -29,7 +29,8 @@ pub enum What {
 /// Connects to the daemon's Unix socket, checks its protocol version, sends one request and
 /// prints the reply as one JSON line (the same bytes the daemon sent; `--pretty` indents it).
 /// `watch` prints every message that follows: STATE lines, STATUS when the camera changes
-/// state, OVERFLOW if this client fell behind.
+/// state, OVERFLOW if this client fell behind; it ends when the daemon stops or says its
+/// source has ended or failed (an error then if --count states had not all come).
 ///
 /// The same from a shell without inflink:
 ///   echo '?STATE;' | socat - UNIX-CONNECT:/run/inflink/inflink.sock
@@ -169,10 +170,22 @@ pub fn run(a: QueryArgs) -> anyhow::Result<()> {
         if head.class == "STATE" {
             states += 1;
         }
-        if head.class == "STATUS"
-            && head.state.as_ref().and_then(|m| m.as_str()) == Some("stopping")
-        {
-            return Ok(());
+        let status = (head.class == "STATUS")
+            .then(|| head.state.as_ref().and_then(|m| m.as_str()))
+            .flatten();
+        match status {
+            Some("stopping") => return Ok(()),
+            // No state will follow: the recording is over, or the source gave up for good.
+            Some(s @ ("ended" | "failed")) => {
+                let message = head.message.as_ref().and_then(|m| m.as_str()).unwrap_or("");
+                return match a.count {
+                    Some(c) if states < c => Err(anyhow::anyhow!(
+                        "the daemon's source has {s} ({message}): {states} of the {c} states"
+                    )),
+                    _ => Ok(()),
+                };
+            }
+            _ => {}
         }
     }
 }

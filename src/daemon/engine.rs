@@ -539,6 +539,14 @@ fn capture(
             }
         }
     }
+    // Stopped mid-stream too (a looped replay, say): what the source found wrong so far still
+    // reaches the summary.
+    let problems = source.problems();
+    if !problems.is_empty()
+        && let Ok(mut p) = shared.problems.lock()
+    {
+        *p = problems;
+    }
 }
 
 /// When and how the pipeline thread waits.

@@ -297,10 +297,22 @@ impl View<'_> {
                 if let Some(e) = enable {
                     client.watching = e;
                 }
-                protocol::line(&protocol::Watch {
+                let mut reply = protocol::line(&protocol::Watch {
                     class: "WATCH",
                     enable: client.watching,
-                })
+                });
+                // A watcher of a source that has stopped is told why no state comes, at once,
+                // not left to time out: the STATUS it missed.
+                if enable == Some(true)
+                    && !matches!(self.status.0.as_str(), "starting" | "streaming")
+                {
+                    reply.extend(protocol::line(&protocol::Status {
+                        class: "STATUS",
+                        state: &self.status.0,
+                        message: &self.status.1,
+                    }));
+                }
+                reply
             }
             Request::Devices => {
                 let mut usb = self.usb.borrow_mut();
@@ -579,7 +591,8 @@ impl Server {
     }
 
     /// As [`Server::run`], but also stops once `limit` states have been served and every
-    /// client's queue has drained (for benchmarks).
+    /// client's queue has drained, or once the pipeline has stopped short of them (a source
+    /// that ended or failed first) and its last states are out (for benchmarks).
     ///
     /// # Errors
     /// If polling fails.
@@ -643,6 +656,10 @@ impl Server {
                 ));
             }
             if stop.load(Relaxed) {
+                break;
+            }
+            // Nothing more will come: the source ended or failed before the limit.
+            if limit.is_some() && engine.pipeline_stopped() && engine.states.queued() == 0 {
                 break;
             }
             if let Some(l) = limit
