@@ -388,6 +388,34 @@ fn eval_picks_the_default_model_replay_picks_for_the_light() {
 }
 
 #[test]
+fn eval_of_a_cut_recording_scores_the_frames_before_the_cut_and_says_where_it_is() {
+    let dir = tempdir();
+    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
+    let none = dir.path().join("none.mcap");
+    std::fs::write(&none, &whole[..100_000]).unwrap();
+    let (ok, _, err) = run(&["eval", none.to_str().unwrap()]);
+    assert!(!ok);
+    // Not "no ground truth": the truth channel is there, the frames are not.
+    assert!(
+        err.contains("no frames in this recording") && err.contains("cut off"),
+        "{err}"
+    );
+    let half = dir.path().join("half.mcap");
+    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
+    let (ok, out, err) = run(&["eval", half.to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let frames = v["frames"].as_u64().unwrap();
+    assert!((1..30).contains(&frames), "{frames}");
+    assert!(err.contains("warning") && err.contains("cut off"), "{err}");
+    // The binarisation is named as for replay and features.
+    let (ok, _, err) = run(&["eval", half.to_str().unwrap(), "--clahe", "off"]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = run(&["eval", half.to_str().unwrap(), "--clahe", "0"]);
+    assert!(!ok && err.contains("\"off\""), "{err}");
+}
+
+#[test]
 fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
     let dir = crate::util::tempdir();
     let figs = dir.path().join("figs");

@@ -40,10 +40,10 @@ pub struct EvalArgs {
     /// /usr/local/share/inflink/models).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// CLAHE clip limit before Otsu (default: 40 for LED-lit recordings, none otherwise; 0
-    /// turns CLAHE off).
-    #[arg(long)]
-    clahe: Option<f64>,
+    /// CLAHE before Otsu, for every recording: auto (on, clip 40, for LED-lit recordings), off,
+    /// or a clip limit; as for `replay` and `features`.
+    #[arg(long, default_value = "auto", value_parser = super::replay::parse_clahe_arg)]
+    clahe: inflink::estimate::dataset::ClaheChoice,
     /// Print the tables as JSON.
     #[arg(long)]
     json: bool,
@@ -74,9 +74,12 @@ fn score(ds: &Dataset, method: &str, mut estimate: impl FnMut(usize) -> Curve) -
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let bar = super::counter("reading and segmenting", "frames");
-    let clahe = a.clahe.map(|c| (c > 0.0).then_some(c));
-    let ds = Dataset::load(&a.recordings, clahe, &mut || bar.inc(1))?;
+    let ds = Dataset::load(&a.recordings, a.clahe, &mut || bar.inc(1))?;
     bar.finish_and_clear();
+    // Damaged files still give their frames before the damage; the damage is said.
+    for p in &ds.problems {
+        eprintln!("warning: {p}");
+    }
     // The model `replay` and `serve` would pick for the first recording (its camera, and
     // `stereo-led.json` for LED light), so that scores match what the daemon reports.
     let path = match &a.model {
@@ -108,15 +111,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     // Bend and contact as the pipeline makes them: the contact from the bend, then, when one
     // is reported, the bend fitted again without the dented rings and (inflink's rule) the
     // direction read again under it.
-    let cal = &ds.calibration;
     let mut estimate = |rule: Option<&ContactRule>, f: &Observed| {
-        let mut w = model.whole.estimate(cal, &f.eyes, g, &mut buf);
-        let c = rule.map(|rule| {
-            let mut c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, &mut sc);
-            rule.refine(&model.whole, &mut buf, &mut w, g, &mut c, &mut sc);
-            c
-        });
-        (w, c)
+        as_the_pipeline(&model, &ds.calibration, g, rule, f, &mut buf, &mut sc)
     };
     let inflink_rule = model.contact.get(1);
     rows.push(score(&ds, "inflink", |i| {
@@ -253,6 +249,30 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Bend and contact as the pipeline makes them: the bend, the contact from it by `rule`, then,
+/// when one is reported, the bend fitted again without the dented rings and the direction read
+/// again under it (inflink's rule).
+fn as_the_pipeline(
+    model: &Model,
+    cal: &inflink::camera::Calibration,
+    g: &inflink::geometry::LinkGeometry,
+    rule: Option<&ContactRule>,
+    f: &Observed,
+    buf: &mut inflink::estimate::whole::Scratch,
+    sc: &mut inflink::estimate::contact::ContactScratch,
+) -> (
+    inflink::estimate::whole::WholeEstimate,
+    Option<inflink::estimate::contact::ContactEstimate>,
+) {
+    let mut w = model.whole.estimate(cal, &f.eyes, g, buf);
+    let c = rule.map(|rule| {
+        let mut c = rule.estimate_observed(&cal.eyes, f, g, &w.curve, sc);
+        rule.refine(&model.whole, buf, &mut w, g, &mut c, sc);
+        c
+    });
+    (w, c)
+}
+
 /// Writes the figures and returns their paths; `detected` says in which frames inflink's
 /// contact rule reports a contact.
 fn plots(
@@ -286,6 +306,7 @@ fn plots(
         Vec::new(),
         inflink::estimate::whole::Scratch::default(),
     );
+    let mut contact_scratch = inflink::estimate::contact::ContactScratch::default();
     for &i in &picks {
         let f = &ds.frames[i];
         // Along the true bending direction (the tip's azimuth), as the paper plots one plane.
@@ -335,7 +356,16 @@ fn plots(
                 .map(|d| (d.s, 1000.0 * (d.x * ux + d.y * uy)))
                 .collect(),
         });
-        let w = model.whole.estimate(&ds.calibration, &f.eyes, g, &mut buf);
+        // The curve the tables score: refitted where inflink's contact rule finds a contact.
+        let (w, _) = as_the_pipeline(
+            model,
+            &ds.calibration,
+            g,
+            model.contact.get(1),
+            f,
+            &mut buf,
+            &mut contact_scratch,
+        );
         series.push(Series {
             label: "inflink".into(),
             color: PALETTE[0],

@@ -259,14 +259,36 @@ impl Plot {
                 .collect();
             match s.style {
                 Style::Points => pts.iter().for_each(|&p| c.cross(p, 3.0, s.color)),
-                Style::Line | Style::Dashed => {
+                Style::Line => {
+                    for w in pts.windows(2) {
+                        thick_line(&mut c, w[0], w[1], s.color);
+                    }
+                }
+                Style::Dashed => {
+                    // The dashes run on from segment to segment, cut where they fall.
                     let mut run = 0.0;
                     for w in pts.windows(2) {
                         let len = (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1);
-                        if s.style == Style::Line || (run % 12.0) < 7.0 {
-                            c.line(w[0], w[1], s.color);
-                            // A second pass one pixel down makes lines readable.
-                            c.line((w[0].0, w[0].1 + 1.0), (w[1].0, w[1].1 + 1.0), s.color);
+                        let at = |d: f64| {
+                            let t = if len > 0.0 { d / len } else { 0.0 };
+                            (
+                                w[0].0 + t * (w[1].0 - w[0].0),
+                                w[0].1 + t * (w[1].1 - w[0].1),
+                            )
+                        };
+                        let mut d = 0.0;
+                        while d < len {
+                            let phase = (run + d) % DASH_PERIOD;
+                            let (on, step) = if phase < DASH_ON {
+                                (true, DASH_ON - phase)
+                            } else {
+                                (false, DASH_PERIOD - phase)
+                            };
+                            let end = (d + step).min(len);
+                            if on {
+                                thick_line(&mut c, at(d), at(end), s.color);
+                            }
+                            d = end;
                         }
                         run += len;
                     }
@@ -282,9 +304,12 @@ impl Plot {
             let lx = left + pw - 190.0;
             match s.style {
                 Style::Points => c.cross((lx + 10.0, ly - 4.0), 3.0, s.color),
-                _ => {
-                    c.line((lx, ly - 4.0), (lx + 20.0, ly - 4.0), s.color);
-                    c.line((lx, ly - 3.0), (lx + 20.0, ly - 3.0), s.color);
+                Style::Line => thick_line(&mut c, (lx, ly - 4.0), (lx + 20.0, ly - 4.0), s.color),
+                // Two dashes, as the curve draws them.
+                Style::Dashed => {
+                    for x in [lx, lx + DASH_PERIOD] {
+                        thick_line(&mut c, (x, ly - 4.0), (x + DASH_ON, ly - 4.0), s.color);
+                    }
                 }
             }
             c.text(lx + 26.0, ly, &s.label, 13.0, INK, 0.0);
@@ -292,6 +317,16 @@ impl Plot {
         }
         c
     }
+}
+
+/// A dashed line's period and the drawn part of it, pixels.
+const DASH_PERIOD: f64 = 12.0;
+const DASH_ON: f64 = 7.0;
+
+/// A line two pixels thick (a second pass one pixel down), readable where one pixel is not.
+fn thick_line(c: &mut Canvas, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
+    c.line(a, b, color);
+    c.line((a.0, a.1 + 1.0), (b.0, b.1 + 1.0), color);
 }
 
 /// Eight colours for the pipeline's seven stages and end to end (the last two, the totals, in

@@ -50,10 +50,10 @@ pub struct TrainArgs {
     /// Fraction of samples for validation (and the same again for the test subset).
     #[arg(long, default_value_t = 0.15)]
     val_ratio: f64,
-    /// CLAHE clip limit before Otsu for every recording (default: 40 for LED-lit recordings,
-    /// none otherwise; 0 turns CLAHE off).
-    #[arg(long)]
-    clahe: Option<f64>,
+    /// CLAHE before Otsu, for every recording: auto (on, clip 40, for LED-lit recordings), off,
+    /// or a clip limit; as for `replay` and `features`.
+    #[arg(long, default_value = "auto", value_parser = super::replay::parse_clahe_arg)]
+    clahe: inflink::estimate::dataset::ClaheChoice,
     /// Print the training report as JSON.
     #[arg(long)]
     json: bool,
@@ -68,9 +68,12 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     let started = std::time::Instant::now();
     let bar = super::counter("reading and segmenting", "frames");
-    let clahe = a.clahe.map(|c| (c > 0.0).then_some(c));
-    let ds = Dataset::load(&a.recordings, clahe, &mut || bar.inc(1))?;
+    let ds = Dataset::load(&a.recordings, a.clahe, &mut || bar.inc(1))?;
     bar.finish_and_clear();
+    // Damaged files still give their frames before the damage; the damage is said.
+    for p in &ds.problems {
+        eprintln!("warning: {p}");
+    }
     let options = TrainOptions {
         seed: a.seed,
         hidden_max: a.hidden_max,

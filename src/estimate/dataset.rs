@@ -50,6 +50,9 @@ pub struct Dataset {
     pub geometry: LinkGeometry,
     /// The frames that have truth, in file order.
     pub frames: Vec<Observed>,
+    /// What the readers found wrong with the files (a file cut off, say: its frames before
+    /// the damage are in `frames`), each naming its file.
+    pub problems: Vec<String>,
 }
 
 /// Why recordings cannot be used for training or evaluation.
@@ -65,6 +68,17 @@ pub enum DatasetError {
     NoTruth {
         /// The file.
         path: PathBuf,
+    },
+    /// The recording has no frame left to run vision on: empty, or cut off before its first.
+    #[error(
+        "{path}: no frames in this recording{}",
+        .problems.iter().map(|p| format!("; {p}")).collect::<String>()
+    )]
+    NoFrames {
+        /// The file.
+        path: PathBuf,
+        /// What the reader found wrong with it (where it is cut off, say).
+        problems: Vec<String>,
     },
     /// The file is a capture or dump, not a recording: frames without truth.
     #[error(
@@ -136,8 +150,8 @@ impl Dataset {
     /// Reads `paths`, running every frame through vision; `progress` is called per frame.
     ///
     /// # Errors
-    /// [`DatasetError`] naming the file: unreadable, without truth, without calibration or
-    /// geometry, or of another camera or link than the first.
+    /// [`DatasetError`] naming the file: unreadable, without frames or truth, without
+    /// calibration or geometry, or of another camera or link than the first.
     pub fn load(
         paths: &[PathBuf],
         clahe: ClaheChoice,
@@ -164,6 +178,7 @@ impl Dataset {
                 calibration: cal.clone(),
                 geometry: geometry.clone(),
                 frames: Vec::new(),
+                problems: Vec::new(),
             });
             let mismatch = |what| DatasetError::Mismatch {
                 path: path.clone(),
@@ -189,9 +204,11 @@ impl Dataset {
             let mut images = [Vec::new(), Vec::new()];
             let mut pending: Option<(u64, Vec<EyeMarkers>, EdgeThirds)> = None;
             let before = ds.frames.len();
+            let mut seen = 0usize;
             while let Some(item) = r.next_item()? {
                 match item {
                     Item::Frame(f) => {
+                        seen += 1;
                         let Ok(n) = split_eyes(
                             &f.bytes,
                             h.device.layout,
@@ -230,9 +247,21 @@ impl Dataset {
                     Item::State(_) => {}
                 }
             }
+            if seen == 0 {
+                return Err(DatasetError::NoFrames {
+                    path: path.clone(),
+                    problems: r.report().problems(),
+                });
+            }
             if ds.frames.len() == before {
                 return Err(DatasetError::NoTruth { path: path.clone() });
             }
+            ds.problems.extend(
+                r.report()
+                    .problems()
+                    .into_iter()
+                    .map(|p| format!("{}: {p}", path.display())),
+            );
         }
         out.ok_or(DatasetError::Empty)
     }
