@@ -416,6 +416,31 @@ fn eval_of_a_cut_recording_scores_the_frames_before_the_cut_and_says_where_it_is
 }
 
 #[test]
+fn record_from_a_cut_recording_keeps_the_frames_before_the_cut_and_writes_nothing_from_none() {
+    let dir = tempdir();
+    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
+    let (none, half) = (dir.path().join("none.mcap"), dir.path().join("half.mcap"));
+    std::fs::write(&none, &whole[..100_000]).unwrap();
+    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
+    let out = dir.path().join("out.mcap");
+    let source = format!("replay:{}", none.display());
+    let (ok, _, err) = run(&["record", "--source", &source, "-o", out.to_str().unwrap()]);
+    assert!(!ok && err.contains("no frame came") && err.contains("cut off"), "{err}");
+    assert!(!out.exists());
+    let source = format!("replay:{}", half.display());
+    let args = ["record", "--source", &source, "-o", out.to_str().unwrap(), "--json"];
+    let (ok, json, err) = run(&args);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert!(v["problems"][0].as_str().unwrap().contains("cut off"), "{v}");
+    let (ok, info, err) = run(&["info", out.to_str().unwrap(), "--json"]);
+    assert!(ok, "{err}");
+    let i: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert_eq!(i["frames"], v["frames"]);
+    assert!(i["frames"].as_u64().unwrap() >= 1, "{i}");
+}
+
+#[test]
 fn eval_plots_figures_that_decode_and_refuses_to_overwrite_them() {
     let dir = crate::util::tempdir();
     let figs = dir.path().join("figs");

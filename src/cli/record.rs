@@ -154,7 +154,23 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             .context("flushing the recording")?;
         (n, dropped, span, states)
     };
+    let shared = capture.shared.clone();
     capture.join();
+    // What the source found wrong (a replayed file cut off, say): the frames before it are
+    // recorded, and the damage is said.
+    let problems = shared.problems.lock().map(|p| p.clone()).unwrap_or_default();
+    if frames == 0 {
+        // Dropped uncommitted: no empty file left behind to be taken for a recording.
+        let why = if problems.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", problems.join("; "))
+        };
+        anyhow::bail!(
+            "no frame came from the source, so nothing was written to {}{why}",
+            a.output.display()
+        );
+    }
     out.commit()?;
     let seconds = started.elapsed().as_secs_f64();
     let mut notes = String::new();
@@ -176,6 +192,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             "dropped": dropped, "seconds": seconds, "paced": !lossless,
             "nominal_frames_per_second": header.device.fps,
             "source_frames_per_second": rate, "slow_source": slow.is_some(),
+            "problems": problems,
         });
         outln!("{v}");
         return Ok(());
@@ -191,5 +208,8 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         a.output.display(),
         frames,
     );
+    for p in &problems {
+        eprintln!("warning: {p}");
+    }
     Ok(())
 }
