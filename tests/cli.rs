@@ -425,14 +425,27 @@ fn record_from_a_cut_recording_keeps_the_frames_before_the_cut_and_writes_nothin
     let out = dir.path().join("out.mcap");
     let source = format!("replay:{}", none.display());
     let (ok, _, err) = run(&["record", "--source", &source, "-o", out.to_str().unwrap()]);
-    assert!(!ok && err.contains("no frame came") && err.contains("cut off"), "{err}");
+    assert!(
+        !ok && err.contains("no frame came") && err.contains("cut off"),
+        "{err}"
+    );
     assert!(!out.exists());
     let source = format!("replay:{}", half.display());
-    let args = ["record", "--source", &source, "-o", out.to_str().unwrap(), "--json"];
+    let args = [
+        "record",
+        "--source",
+        &source,
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ];
     let (ok, json, err) = run(&args);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
-    assert!(v["problems"][0].as_str().unwrap().contains("cut off"), "{v}");
+    assert!(
+        v["problems"][0].as_str().unwrap().contains("cut off"),
+        "{v}"
+    );
     let (ok, info, err) = run(&["info", out.to_str().unwrap(), "--json"]);
     assert!(ok, "{err}");
     let i: serde_json::Value = serde_json::from_str(&info).unwrap();

@@ -512,6 +512,41 @@ fn shutdown_tells_watchers_removes_the_socket_and_exits_zero() {
 }
 
 #[test]
+fn a_stopped_replay_accounts_for_every_frame_it_took() {
+    // Lossless and looped, the frame ring is full when SIGTERM comes: those frames were taken
+    // and are finished, so the summary's states, drops and bad frames add up to its frames.
+    let dir = crate::util::tempdir();
+    let sock = dir.path().join("replay.sock");
+    let rec = recording("stereo-multi.mcap");
+    let child = Command::new(crate::util::bin())
+        .args(["replay", rec.to_str().unwrap(), "--loop", "--serve"])
+        .arg(&sock)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = child.id().to_string();
+    Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.contains(" states from "))
+        .expect("a summary");
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    // "<states> states from <frames> frames in <s>.<cs> s (<fps> frames/s); <dropped> dropped, <bad> bad"
+    let (states, frames) = (numbers[0], numbers[1]);
+    let (dropped, bad) = (numbers[numbers.len() - 2], numbers[numbers.len() - 1]);
+    assert!(frames > 0, "{line}");
+    assert_eq!(states + dropped + bad, frames, "{line}");
+}
+
+#[test]
 fn the_daemon_logs_at_its_configured_level() {
     // The default, info: what it serves, and that it stopped.
     let (status, err) = Daemon::looping("").stop();

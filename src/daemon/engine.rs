@@ -14,7 +14,8 @@ use crate::pipeline::{Pipeline, StageLatency};
 use crate::source::{FrameSlot, Next, Source, SourceInfo};
 use crossbeam_channel::{Receiver, Sender};
 use serde::Serialize;
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::Ordering::{Acquire, Relaxed, Release};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -122,11 +123,13 @@ pub struct Shared {
     /// A copy of the pipeline's stage latencies, refreshed every few frames.
     pub stages: Mutex<StageLatency>,
     stop: AtomicBool,
+    /// Set when the capture thread has returned: no frame will enter the ring after it.
+    capture_done: AtomicBool,
 }
 
 impl Shared {
-    /// Asks the threads to stop: capture takes no more frames, the pipeline finishes the frame
-    /// in hand.
+    /// Asks the threads to stop: capture takes no more frames, the pipeline finishes the ones
+    /// taken (in hand and in the ring).
     pub fn stop(&self) {
         self.stop.store(true, Relaxed);
     }
@@ -255,7 +258,7 @@ impl Engine {
         self.worker.as_ref().is_none_or(JoinHandle::is_finished) && self.states.queued() == 0
     }
 
-    /// Whether the pipeline thread has finished (after a stop, once the frame in hand is done).
+    /// Whether the pipeline thread has finished (after a stop, once the frames taken are done).
     pub fn pipeline_stopped(&self) -> bool {
         self.worker.as_ref().is_none_or(JoinHandle::is_finished)
     }
@@ -347,6 +350,7 @@ fn spawn_capture(
         problems: Mutex::new(Vec::new()),
         stages: Mutex::new(StageLatency::default()),
         stop: AtomicBool::new(false),
+        capture_done: AtomicBool::new(false),
     });
     // Slots a little larger than a frame, so that an oversized frame shows as the wrong size
     // downstream rather than as a copy failure.
@@ -357,7 +361,10 @@ fn spawn_capture(
         let spare = FrameSlot::new(frame_bytes + 4096);
         std::thread::Builder::new()
             .name("inflink-capture".into())
-            .spawn(move || capture(source, frames_p, spare, &shared, &tx, &*wake, lossless))
+            .spawn(move || {
+                capture(source, frames_p, spare, &shared, &tx, &*wake, lossless);
+                shared.capture_done.store(true, Release);
+            })
             .expect("spawning the capture thread")
     };
     (frames_c, tx, rx, shared, handle)
@@ -433,6 +440,11 @@ fn capture(
             }
         };
         match result {
+            // Asked to stop while the source was giving it: not taken, so not counted.
+            Ok(Next::Frame) if shared.stopping() => {
+                put_back(slot, &mut held, &mut spare);
+                break;
+            }
             Ok(Next::Frame) => {
                 slot.arrived = Instant::now();
                 c.frames_in.fetch_add(1, Relaxed);
@@ -575,9 +587,16 @@ fn work(
     let mut last_bad: Option<Instant> = None;
     let mut bad_since_report = 0u64;
     let mut last_copy = Instant::now();
+    let mut stop_seen: Option<Instant> = None;
     loop {
-        if shared.stopping() {
-            break;
+        // Stopping: the frames taken before the stop are still finished, so that every frame
+        // counted in is a state or a counted drop; then nothing more can come once the capture
+        // thread is gone. (A capture thread that never returns is waited for a second.)
+        if shared.stopping() && frames.queued() == 0 {
+            let since = *stop_seen.get_or_insert_with(Instant::now);
+            if shared.capture_done.load(Acquire) || since.elapsed() > STOP_WAIT {
+                break;
+            }
         }
         let Some(slot) = frames.receive() else {
             if c.state() == SourceState::Ended || c.state() == SourceState::Failed {
@@ -673,6 +692,10 @@ fn work(
     }
     pipeline
 }
+
+/// How long a stopping pipeline waits for the capture thread to return (it may be inside a
+/// source's read, bounded by the source's own timeout) before it stops anyway.
+const STOP_WAIT: Duration = Duration::from_secs(1);
 
 /// How often the pipeline refreshes the shared copy of its latencies.
 const STAGE_COPY: Duration = Duration::from_millis(200);

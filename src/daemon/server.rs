@@ -687,7 +687,7 @@ impl Server {
     fn shutdown(&mut self, engine: &mut Engine, notify: &mut Notifier) {
         notify.stopping();
         engine.shared.stop();
-        // The frame in hand is finished: its state still goes out, then the goodbye.
+        // The frames taken are finished: their states still go out, then the goodbye.
         let until = Instant::now() + Duration::from_secs(2);
         while Instant::now() < until {
             while let Some(m) = engine.states.receive() {
