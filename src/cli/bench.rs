@@ -293,10 +293,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     outln!(
-        "{} ({}, {} watching clients): {} states in {:.2} s = {:.0} frames/s",
+        "{} ({}, {} watching client{}): {} states in {:.2} s = {:.0} frames/s",
         r.input,
         r.mode,
         r.clients,
+        if r.clients == 1 { "" } else { "s" },
         r.states,
         r.seconds,
         r.throughput_fps
@@ -372,8 +373,9 @@ fn write_plot(
         .to_string_lossy();
     let mode = if a.realtime { "real time" } else { "lossless" };
     let title = format!(
-        "inflink bench: latency by percentile ({name}, {mode}, {} clients)",
-        a.clients
+        "inflink bench: latency by percentile ({name}, {mode}, {} client{})",
+        a.clients,
+        if a.clients == 1 { "" } else { "s" }
     );
     let c = latency_by_percentile(title, &curves).render(900, 560);
     super::write_png(path, c.width as u32, c.height as u32, true, &c.rgb, a.force)

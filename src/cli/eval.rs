@@ -225,6 +225,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             or_dash(r.direction_unreversed_rad, &deg),
         );
     }
+    // No true contact in the recordings: no spans, so no table (the rows above say 0).
+    if contact_rows.iter().all(|r| r.spans.is_empty()) {
+        return Ok(());
+    }
     outln!("");
     outln!(
         "{:<12} {:>13} {:>12} {:>14} {:>15}",

@@ -152,9 +152,9 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         Some(c) => {
             for e in &c.eyes {
                 outln!(
-                    "  calibration  {:<5} {:?} {}x{}, fx {:.2} fy {:.2} px, centre ({:.1}, {:.1}), at ({:.3}, {:.3}, {:.3}) m, {} deg",
+                    "  calibration  {:<5} {} {}x{}, fx {:.2} fy {:.2} px, centre ({:.1}, {:.1}), at ({:.3}, {:.3}, {:.3}) m, {} deg",
                     e.name,
-                    e.projection,
+                    super::name_of(&e.projection),
                     e.width,
                     e.height,
                     e.fx,
@@ -175,12 +175,12 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     }
     match &header.geometry {
         Some(g) => outln!(
-            "  geometry     link {} m long, radius {} m, {:?} pattern with {} bands, {:?} cap",
+            "  geometry     link {} m long, radius {} m, {} pattern with {} bands, {} cap",
             g.length,
             g.radius,
-            g.pattern,
+            super::name_of(&g.pattern),
             g.rings.len(),
-            g.cap
+            super::name_of(&g.cap)
         ),
         None => outln!("  geometry     unknown"),
     }

@@ -29,6 +29,15 @@ use anyhow::Context;
 use inflink::outfile::OutputFile;
 use std::io::Write;
 
+/// A unit enum value's name as the files and JSON spell it (its serde name, `_` as a space),
+/// for text output: the Rust variant names are not the user's words.
+pub fn name_of<T: serde::Serialize + std::fmt::Debug>(v: &T) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s.replace('_', " "),
+        _ => format!("{v:?}"),
+    }
+}
+
 /// Sends log lines to stderr at `level` (`error` to `trace`) and above, unless `RUST_LOG` says
 /// otherwise.
 pub fn init_logging(level: &str) {

@@ -142,7 +142,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             }
             capture.frames.give_back(slot);
             while let Ok(ev) = capture.status.try_recv() {
-                tracing::info!("{:?}: {}", ev.state, ev.message);
+                tracing::info!("{}: {}", ev.state.name(), ev.message);
             }
         }
         bar.finish_and_clear();

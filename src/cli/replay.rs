@@ -144,7 +144,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 got = true;
             }
             while let Ok(ev) = engine.status.try_recv() {
-                tracing::info!("{:?}: {}", ev.state, ev.message);
+                tracing::info!("{}: {}", ev.state.name(), ev.message);
             }
             if engine.finished() || stop.load(Relaxed) {
                 break;

@@ -102,8 +102,8 @@ pub struct SimArgs {
     /// Internal pressure, pascals: higher spreads a dent wider.
     #[arg(long, default_value_t = 3000.0)]
     pressure: f64,
-    /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 fast; 3 to 12
-    /// smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
+    /// Chunk compression: zstd[:LEVEL] (1 fast to 22 small), lz4[:LEVEL] (0 to 2 the fast
+    /// compressor, all alike; 3 to 12 smaller and slower to write, as fast to read) or none. LZ4 files are about a fifth
     /// larger and decode about twice as fast.
     #[arg(long, default_value = "zstd:3", value_name = "CODEC[:LEVEL]")]
     compression: ChunkCompression,

@@ -130,13 +130,13 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             .min_by(|x, y| x.val_mse.total_cmp(&y.val_mse))
             .expect("a run of the chosen size");
         outln!(
-            "  {:<10} {} hidden, validation RMSE {:.3e} m, test {:.3e} m, {} epochs ({:?})",
+            "  {:<10} {} hidden, validation RMSE {:.3e} m, test {:.3e} m, {} epochs (stopped by: {})",
             t.net.name(),
             t.mlp.hidden,
             best.val_mse.sqrt(),
             best.test_mse.sqrt(),
             best.epochs,
-            best.stop
+            super::name_of(&best.stop)
         );
     }
     Ok(())

@@ -57,6 +57,18 @@ pub enum SourceState {
 }
 
 impl SourceState {
+    /// The state's name on the socket (a STATUS's `state`) and in the log.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Streaming => "streaming",
+            Self::Stalled => "stalled",
+            Self::Disconnected => "disconnected",
+            Self::Ended => "ended",
+            Self::Failed => "failed",
+        }
+    }
+
     fn from_u8(v: u8) -> Self {
         match v {
             1 => Self::Streaming,
@@ -379,7 +391,7 @@ fn set_state(
 ) {
     let old = shared.counters.state.swap(state as u8, Relaxed);
     if old != state as u8 {
-        tracing::info!(state = ?state, "{message}");
+        tracing::info!(state = state.name(), "{message}");
         let _ = tx.try_send(StatusEvent { state, message });
         wake.wake();
     }

@@ -636,11 +636,7 @@ impl Server {
                 t.flush()?;
             }
             while let Ok(StatusEvent { state, message }) = engine.status.try_recv() {
-                let name = serde_json::to_value(state)
-                    .ok()
-                    .and_then(|v| v.as_str().map(str::to_string))
-                    .unwrap_or_default();
-                self.broadcast_status(&name, &message);
+                self.broadcast_status(state.name(), &message);
             }
             self.sweep();
             notify.tick(shared.healthy(notify.watchdog().unwrap_or(Duration::MAX)));
@@ -648,8 +644,8 @@ impl Server {
                 last_status = Instant::now();
                 let c = &shared.counters;
                 notify.status(&format!(
-                    "{:?}: {} frames, {} dropped, {} clients",
-                    c.state(),
+                    "{}: {} frames, {} dropped, {} clients",
+                    c.state().name(),
                     c.processed.load(Relaxed),
                     c.dropped_ring.load(Relaxed),
                     self.live_clients()

@@ -65,8 +65,20 @@ pub fn check_range(
         Err(SimError {
             name,
             value,
-            allowed: format!("must be between {lo} and {hi} {unit}"),
+            allowed: format!("must be between {} and {} {unit}", short(lo), short(hi)),
         })
+    }
+}
+
+/// A bound for a message: nine decimals at most, so that one derived in floating point (0.4 of
+/// a 0.05 m radius) reads as the number meant, not `0.020000000000000004`.
+fn short(v: f64) -> String {
+    let s = format!("{v:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" || s == "-0" {
+        "0".into()
+    } else {
+        s.into()
     }
 }
 
@@ -369,4 +381,16 @@ impl Simulator {
 /// Rounds to nine decimal places (nanometres, nanoradians).
 fn nano(v: f64) -> f64 {
     (v * 1e9).round() / 1e9
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn range_messages_give_the_bounds_as_meant() {
+        let e = super::check_range("--max-depth", 0.03, 0.0, 0.4 * 0.05, "m").unwrap_err();
+        assert!(e.allowed.contains("between 0 and 0.02 m"), "{}", e.allowed);
+        assert_eq!(super::short(1e-5), "0.00001");
+        assert_eq!(super::short(5.0), "5");
+        assert_eq!(super::short(-0.25), "-0.25");
+    }
 }

@@ -59,7 +59,8 @@ impl SimSource {
         ]);
         let info = SourceInfo {
             kind: "sim",
-            path: format!("sim:{scenario_kind:?}").to_lowercase(),
+            // As the spec is written, rate included.
+            path: format!("sim:{}@{fps}", format!("{scenario_kind:?}").to_lowercase()),
             header: RecordingHeader {
                 device,
                 calibration: Some(simulator.calibration().clone()),
