@@ -181,6 +181,43 @@ impl Default for Config {
     }
 }
 
+/// The TOML parser's complaint in the file's terms: where it is, the `section.key` it is about
+/// (the parser names only the line), and `u64`-style type names as the kind of value wanted.
+fn syntax_message(text: &str, e: &toml::de::Error) -> String {
+    let mut message = e.message().trim_end().to_string();
+    for (rust, words) in [
+        ("expected u64", "expected a whole number (without quotes)"),
+        ("expected u32", "expected a whole number (without quotes)"),
+        ("expected u16", "expected a whole number (without quotes)"),
+        ("expected usize", "expected a whole number (without quotes)"),
+        ("expected f64", "expected a number (without quotes)"),
+        ("expected a boolean", "expected true or false (without quotes)"),
+    ] {
+        message = message.replace(rust, words);
+    }
+    let Some(span) = e.span() else {
+        return message;
+    };
+    let start = span.start.min(text.len());
+    let line_no = text[..start].matches('\n').count() + 1;
+    let line = text[..start].rsplit('\n').next().unwrap_or("").to_string()
+        + text[start..].split('\n').next().unwrap_or("");
+    let section = text[..start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && !l.starts_with("[["))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim());
+    match line.split_once('=') {
+        Some((key, _)) if !line.trim_start().starts_with('[') => {
+            let key = key.trim();
+            let key = section.map_or(key.to_string(), |s| format!("{s}.{key}"));
+            format!("line {line_no}, {key}: {message}")
+        }
+        _ => format!("line {line_no}: {message}"),
+    }
+}
+
 /// Parses a `clahe` value: `"auto"`, `"off"`, or a clip limit.
 ///
 /// # Errors
@@ -218,7 +255,7 @@ impl Config {
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
         let raw: Raw = toml::from_str(text).map_err(|e| ConfigError::Syntax {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', "\n  "),
+            message: syntax_message(text, &e),
         })?;
         let bad = |key: &'static str, value: String, allowed: String| ConfigError::Value {
             path: path.to_path_buf(),
@@ -463,6 +500,16 @@ mod tests {
         );
         let e = err(&format!("[socket]\npath = \"/{}\"\n", "x".repeat(100)));
         assert!(e.contains("socket.path") && e.contains("90 bytes"), "{e}");
+        let e = err("[socket]\nmax_clients = \"64\"\n");
+        assert!(
+            e.contains("line 2, socket.max_clients") && e.contains("a whole number"),
+            "{e}"
+        );
+        let e = err("[source]\nrealtime = 1\n");
+        assert!(
+            e.contains("line 2, source.realtime") && e.contains("true or false"),
+            "{e}"
+        );
         let e = err("[pipeline]\nwait = \"poll\"\n");
         assert!(
             e.contains("pipeline.wait = \"poll\"") && e.contains("\"park\" (sleep"),
