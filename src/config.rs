@@ -191,7 +191,10 @@ fn syntax_message(text: &str, e: &toml::de::Error) -> String {
         ("expected u16", "expected a whole number (without quotes)"),
         ("expected usize", "expected a whole number (without quotes)"),
         ("expected f64", "expected a number (without quotes)"),
-        ("expected a boolean", "expected true or false (without quotes)"),
+        (
+            "expected a boolean",
+            "expected true or false (without quotes)",
+        ),
     ] {
         message = message.replace(rust, words);
     }

@@ -32,6 +32,17 @@ fn sim_then_info_describes_the_recording() {
         ok && text.contains("truth        yes") && text.contains("baseline 0.0400 m"),
         "{text}"
     );
+    // Each channel with what it holds: no states without `--state`; names in the files' words.
+    assert!(
+        text.contains("/inflink/raw (4 messages)")
+            && text.contains("/inflink/truth (4)")
+            && text.contains("/inflink/state (0)"),
+        "{text}"
+    );
+    assert!(
+        text.contains("equidistant 640x240") && text.contains("striped pattern"),
+        "{text}"
+    );
     // No temporary file is left beside the output.
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()

@@ -199,7 +199,25 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         summary.rate_fps
     );
     if !summary.topics.is_empty() {
-        outln!("  channels     {}", summary.topics.join(", "));
+        // Each channel with what it holds: a declared channel may hold nothing (the state
+        // channel of a recording made without --state, or any of a file cut off early).
+        let held = |topic: &str| match topic {
+            "/inflink/raw" => Some(summary.frames),
+            "/inflink/truth" => Some(summary.truth),
+            "/inflink/state" => Some(summary.states),
+            _ => None,
+        };
+        let channels: Vec<String> = summary
+            .topics
+            .iter()
+            .enumerate()
+            .map(|(k, t)| match held(t) {
+                Some(n) if k == 0 => format!("{t} ({n} messages)"),
+                Some(n) => format!("{t} ({n})"),
+                None => t.clone(),
+            })
+            .collect();
+        outln!("  channels     {}", channels.join(", "));
     }
     outln!(
         "  truth        {}",
