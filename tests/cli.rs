@@ -315,6 +315,8 @@ fn features_of_images_and_bad_inputs() {
         .unwrap();
         let (ok, out, e) = run(&["features", p.to_str().unwrap(), "--json"]);
         assert!(ok, "{name}: {e}");
+        // An eye-sized image with no --eye is said to be taken as the left eye's.
+        assert!(e.contains("left eye"), "{e}");
         let v: serde_json::Value = serde_json::from_str(&out).unwrap();
         assert!(
             v["eyes"][0]["markers"]["rings"]
@@ -330,6 +332,9 @@ fn features_of_images_and_bad_inputs() {
     let p = dir.path().join("noise.png");
     image::save_buffer(&p, &noise, 640, 240, image::ExtendedColorType::L8).unwrap();
     assert!(run(&["features", p.to_str().unwrap(), "--clahe", "40"]).0);
+    // An image has one frame: asking for another is an error, not ignored.
+    let (ok, _, e) = run(&["features", p.to_str().unwrap(), "--frame", "7"]);
+    assert!(!ok && e.contains("an image is one frame"), "{e}");
     // Not an image at all, a frame that is not there, a bad clip limit.
     let t = dir.path().join("notes.txt");
     std::fs::write(&t, "hello").unwrap();

@@ -110,6 +110,13 @@ fn load(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
             a.input.display()
         )
     })?;
+    if a.frame != 0 {
+        bail!(
+            "{}: an image is one frame; --frame {} picks a frame of a recording",
+            a.input.display(),
+            a.frame
+        );
+    }
     let (w, h) = (img.width() as usize, img.height() as usize);
     let pixels = if img.color().has_color() {
         let mut g = Vec::new();
@@ -121,6 +128,13 @@ fn load(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
     let (calibration, name) = match (w, h) {
         (640, 240) => {
             let k = usize::from(a.eye == EyeChoice::Right);
+            if a.eye == EyeChoice::Both {
+                // Which eye decides the calibration the markers are identified with.
+                eprintln!(
+                    "note: {} taken as the left eye's image (--eye right for the right's)",
+                    a.input.display()
+                );
+            }
             let e = Calibration::stereo_default().eyes[k].clone();
             (Some(e.clone()), e.name)
         }
