@@ -685,10 +685,11 @@ fn bench_plots_latency_against_percentile_as_far_as_the_samples_reach() {
     assert_eq!(img.dimensions(), (900, 560));
     // Vision's curve (green) has 40 samples, which resolve 1.6 nines; end to end (black) has
     // one per state and client, 120, which reach 2.1 nines, further right. Both lie in the
-    // top part of the plot (the slowest curves, on a logarithmic axis), above the legend.
+    // top part of the plot (the slowest curves, on a logarithmic axis); the legend is in its
+    // own column right of the axes (x 780 on), its swatches and text not counted.
     let rightmost = |c: [u8; 3]| {
         img.enumerate_pixels()
-            .filter(|(_, y, p)| p.0 == c && *y > 45 && *y < 350)
+            .filter(|(x, y, p)| p.0 == c && *y > 45 && *y < 350 && *x < 780)
             .map(|(x, _, _)| x)
             .max()
             .unwrap_or(0)

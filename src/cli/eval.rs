@@ -346,7 +346,7 @@ fn plots(
         let mut series = vec![Series {
             label: "truth".into(),
             color: [0, 0, 0],
-            style: Style::Line,
+            style: Style::Wide,
             points: truth,
         }];
         series.push(Series {

@@ -16,6 +16,9 @@ pub enum Style {
     Line,
     /// Joined by dashed lines.
     Dashed,
+    /// Joined by a line twice as wide, for a reference drawn first: it shows around an
+    /// estimate drawn on top of it.
+    Wide,
     /// Points only (small crosses).
     Points,
 }
@@ -54,15 +57,19 @@ pub struct Plot {
     pub legend: Legend,
 }
 
-/// A corner inside the axes for the legend.
+/// Where the legend goes: the top right corner inside the axes, or a column of its own right
+/// of them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Legend {
-    /// Top right.
+    /// Top right, inside.
     #[default]
     TopRight,
-    /// Bottom right.
-    BottomRight,
+    /// Outside, right of the axes: for curves that may reach any corner.
+    Right,
 }
+
+/// The width of the legend column of [`Legend::Right`], pixels.
+const LEGEND_COLUMN: f64 = 120.0;
 
 const WHITE: [u8; 3] = [255, 255, 255];
 const INK: [u8; 3] = [30, 30, 30];
@@ -174,7 +181,12 @@ impl Plot {
     /// Renders to a `width x height` canvas.
     pub fn render(&self, width: usize, height: usize) -> Canvas {
         let mut c = Canvas::blank(width, height, WHITE);
-        let (left, right, top, bottom) = (80.0, 20.0, 40.0, 55.0);
+        let right = if self.legend == Legend::Right {
+            LEGEND_COLUMN
+        } else {
+            20.0
+        };
+        let (left, top, bottom) = (80.0, 40.0, 55.0);
         let (pw, ph) = (width as f64 - left - right, height as f64 - top - bottom);
         let all = self.series.iter().flat_map(|s| s.points.iter());
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -264,6 +276,11 @@ impl Plot {
                         thick_line(&mut c, w[0], w[1], s.color);
                     }
                 }
+                Style::Wide => {
+                    for w in pts.windows(2) {
+                        wide_line(&mut c, w[0], w[1], s.color);
+                    }
+                }
                 Style::Dashed => {
                     // The dashes run on from segment to segment, cut where they fall.
                     let mut run = 0.0;
@@ -296,15 +313,17 @@ impl Plot {
             }
         }
         // Legend, in its corner inside the axes.
-        let mut ly = match self.legend {
-            Legend::TopRight => top + 20.0,
-            Legend::BottomRight => top + ph - 10.0 - 18.0 * (self.series.len() as f64 - 1.0),
-        };
+        let mut ly = top + 20.0;
         for s in &self.series {
-            let lx = left + pw - 190.0;
+            let lx = if self.legend == Legend::Right {
+                left + pw + 12.0
+            } else {
+                left + pw - 190.0
+            };
             match s.style {
                 Style::Points => c.cross((lx + 10.0, ly - 4.0), 3.0, s.color),
                 Style::Line => thick_line(&mut c, (lx, ly - 4.0), (lx + 20.0, ly - 4.0), s.color),
+                Style::Wide => wide_line(&mut c, (lx, ly - 4.0), (lx + 20.0, ly - 4.0), s.color),
                 // Two dashes, as the curve draws them.
                 Style::Dashed => {
                     for x in [lx, lx + DASH_PERIOD] {
@@ -327,6 +346,13 @@ const DASH_ON: f64 = 7.0;
 fn thick_line(c: &mut Canvas, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
     c.line(a, b, color);
     c.line((a.0, a.1 + 1.0), (b.0, b.1 + 1.0), color);
+}
+
+/// A line four pixels thick, one above and two below the thin line's pixels.
+fn wide_line(c: &mut Canvas, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
+    for dy in [-1.0, 0.0, 1.0, 2.0] {
+        c.line((a.0, a.1 + dy), (b.0, b.1 + dy), color);
+    }
 }
 
 /// Eight colours for the pipeline's seven stages and end to end (the last two, the totals, in
@@ -390,7 +416,7 @@ pub fn latency_by_percentile(title: String, curves: &[(&str, PercentileCurve)]) 
     Plot {
         title,
         // The tail rises to the top right, and the short stages' curves stay low.
-        legend: Legend::BottomRight,
+        legend: Legend::Right,
         x_label: "percentile (the share of frames at or below the latency)".into(),
         y_label: "latency".into(),
         series,
