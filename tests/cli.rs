@@ -406,9 +406,7 @@ fn eval_picks_the_default_model_replay_picks_for_the_light() {
 #[test]
 fn eval_of_a_cut_recording_scores_the_frames_before_the_cut_and_says_where_it_is() {
     let dir = tempdir();
-    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
-    let none = dir.path().join("none.mcap");
-    std::fs::write(&none, &whole[..100_000]).unwrap();
+    let (none, half) = crate::util::cut_recordings(dir.path());
     let (ok, _, err) = run(&["eval", none.to_str().unwrap()]);
     assert!(!ok);
     // Not "no ground truth": the truth channel is there, the frames are not.
@@ -416,8 +414,6 @@ fn eval_of_a_cut_recording_scores_the_frames_before_the_cut_and_says_where_it_is
         err.contains("no frames in this recording") && err.contains("cut off"),
         "{err}"
     );
-    let half = dir.path().join("half.mcap");
-    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
     let (ok, out, err) = run(&["eval", half.to_str().unwrap(), "--json"]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
@@ -434,10 +430,7 @@ fn eval_of_a_cut_recording_scores_the_frames_before_the_cut_and_says_where_it_is
 #[test]
 fn record_from_a_cut_recording_keeps_the_frames_before_the_cut_and_writes_nothing_from_none() {
     let dir = tempdir();
-    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
-    let (none, half) = (dir.path().join("none.mcap"), dir.path().join("half.mcap"));
-    std::fs::write(&none, &whole[..100_000]).unwrap();
-    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
+    let (none, half) = crate::util::cut_recordings(dir.path());
     let out = dir.path().join("out.mcap");
     let source = format!("replay:{}", none.display());
     let (ok, _, err) = run(&["record", "--source", &source, "-o", out.to_str().unwrap()]);
@@ -634,10 +627,8 @@ fn bench_serves_every_state_to_every_client() {
 #[test]
 fn bench_of_a_damaged_recording_says_what_is_wrong_and_never_waits_for_ever() {
     let dir = tempdir();
-    let whole = std::fs::read(crate::util::recording("stereo-rest.mcap")).unwrap();
+    let (none, half) = crate::util::cut_recordings(dir.path());
     // Cut inside the first chunk of frames: not one frame left.
-    let none = dir.path().join("none.mcap");
-    std::fs::write(&none, &whole[..100_000]).unwrap();
     let limit = std::time::Duration::from_secs(60);
     let (ok, _, err) =
         crate::util::run_within(&["bench", none.to_str().unwrap(), "--frames", "10"], limit);
@@ -647,8 +638,6 @@ fn bench_of_a_damaged_recording_says_what_is_wrong_and_never_waits_for_ever() {
         "{err}"
     );
     // Cut halfway: the frames before the damage are measured, and the damage is reported.
-    let half = dir.path().join("half.mcap");
-    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
     let (ok, out, err) = crate::util::run_within(
         &["bench", half.to_str().unwrap(), "--frames", "40", "--json"],
         limit,

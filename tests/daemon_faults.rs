@@ -356,14 +356,23 @@ fn pipeline_cpu(wait: FrameWait) -> (u64, u64) {
     let tid = &tid;
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut states = 0u64;
-    while states < STREAMED && Instant::now() < deadline {
+    // In real time a frame or state may be dropped, counted, when another test holds both
+    // cores (four slots each way here): each of the stream's frames is one or the other.
+    let c = &engine.shared.counters;
+    let accounted =
+        |states: u64| states + c.dropped_ring.load(Relaxed) + c.dropped_states.load(Relaxed);
+    while accounted(states) < STREAMED && Instant::now() < deadline {
         while let Some(m) = engine.states.receive() {
             states += 1;
             engine.states.give_back(m);
         }
         std::thread::park_timeout(PARK);
     }
-    assert_eq!(states, STREAMED, "every frame of the stream became a state");
+    assert_eq!(
+        accounted(states),
+        STREAMED,
+        "every frame of the stream became a state or a counted drop ({states} states)"
+    );
     let streaming = cpu_ticks(tid);
     // The stall: the capture thread reports it within a call, then the pipeline waits on.
     std::thread::sleep(Duration::from_millis(500));

@@ -525,7 +525,13 @@ fn a_stopped_replay_accounts_for_every_frame_it_took() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Up (its socket bound) and a moment into the replay: the ring fills within
+    // milliseconds, and a longer run would only take both cores from the tests beside it.
+    let up_by = Instant::now() + Duration::from_secs(20);
+    while !sock.exists() && Instant::now() < up_by {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(200));
     let pid = child.id().to_string();
     Command::new("kill").args(["-TERM", &pid]).status().unwrap();
     let out = child.wait_with_output().unwrap();

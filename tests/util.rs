@@ -42,6 +42,16 @@ pub fn run(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// Copies of the bundled `stereo-rest.mcap` in `dir`, as a crash leaves files: cut inside its
+/// first chunk of frames (no frame left) and cut halfway (frames before the cut).
+pub fn cut_recordings(dir: &std::path::Path) -> (PathBuf, PathBuf) {
+    let whole = std::fs::read(recording("stereo-rest.mcap")).unwrap();
+    let (none, half) = (dir.join("none.mcap"), dir.join("half.mcap"));
+    std::fs::write(&none, &whole[..100_000]).unwrap();
+    std::fs::write(&half, &whole[..whole.len() / 2]).unwrap();
+    (none, half)
+}
+
 /// As [`run`], but kills the command and fails the test if it has not exited within
 /// `limit`: for inputs that once made a command wait for ever.
 pub fn run_within(args: &[&str], limit: std::time::Duration) -> (bool, String, String) {
