@@ -388,10 +388,12 @@ fn a_spinning_pipeline_holds_its_core_while_frames_stream_and_sleeps_when_they_s
     let (spin_stream, spin_stall) = pipeline_cpu(FrameWait::Spin);
     // Parked, the thread works about a tenth of each 8.7 ms frame period; spinning, it polls
     // through the rest. Clock ticks are 10 ms: about 90 for the stream's 0.9 s of one core.
-    // Loose bounds: another test may hold a core meanwhile, and a debug build's pipeline
-    // works about a fifth of each period.
+    // Loose bounds: other tests may hold both cores meanwhile (a CI run on a busy host gave
+    // the spinning thread 31 ticks against 14 parked), and a debug build's pipeline works
+    // about a fifth of each period. A pipeline that parked instead of spinning would fail the
+    // ratio; the margin keeps a few ticks' noise from passing it.
     assert!(
-        2 * spin_stream >= 3 * park_stream && spin_stream >= park_stream + 20,
+        2 * spin_stream >= 3 * park_stream && spin_stream >= park_stream + 10,
         "spinning used {spin_stream} ticks streaming, parking {park_stream}"
     );
     // When no frame comes, neither way burns the core.
