@@ -255,11 +255,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let problems = shared
-        .problems
-        .lock()
-        .map(|p| p.clone())
-        .unwrap_or_default();
+    let problems = shared.source_problems();
     let processed = c.processed.load(Relaxed);
     // A looped replay stops only when it has nothing to give: a file with no frame left.
     if processed == 0 {

@@ -158,11 +158,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     capture.join();
     // What the source found wrong (a replayed file cut off, say): the frames before it are
     // recorded, and the damage is said.
-    let problems = shared
-        .problems
-        .lock()
-        .map(|p| p.clone())
-        .unwrap_or_default();
+    let problems = shared.source_problems();
     if frames == 0 {
         // Dropped uncommitted: no empty file left behind to be taken for a recording.
         let why = if problems.is_empty() {

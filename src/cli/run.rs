@@ -122,11 +122,7 @@ impl RunSummary {
             },
             latency_us,
             truth,
-            problems: shared
-                .problems
-                .lock()
-                .map(|p| p.clone())
-                .unwrap_or_default(),
+            problems: shared.source_problems(),
         }
     }
 

@@ -146,6 +146,11 @@ impl Shared {
         self.stop.store(true, Relaxed);
     }
 
+    /// A copy of [`Shared::problems`] (none if a thread panicked holding it).
+    pub fn source_problems(&self) -> Vec<String> {
+        self.problems.lock().map(|p| p.clone()).unwrap_or_default()
+    }
+
     /// Whether a stop was asked for.
     pub fn stopping(&self) -> bool {
         self.stop.load(Relaxed)
