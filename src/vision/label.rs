@@ -48,7 +48,7 @@ impl Component {
 /// Running sums of one provisional label's runs. (Its top row is its first run's: runs come
 /// in raster order.)
 #[derive(Debug, Clone, Copy, Default)]
-struct Acc {
+pub(super) struct Acc {
     n: u64,
     sx: u64,
     sy: u64,
@@ -76,7 +76,12 @@ impl Acc {
     /// A label's sums from its first run, `[x0, x1]` of row `y`, at index `index` among all
     /// runs.
     #[inline(always)]
-    fn of_run(index: u32, (x0, x1, y): (u32, u32, u32), sums: &[(u64, u64)], border: bool) -> Self {
+    pub(super) fn of_run(
+        index: u32,
+        (x0, x1, y): (u32, u32, u32),
+        sums: &[(u64, u64)],
+        border: bool,
+    ) -> Self {
         let (n, sx, sxx) = run_sums(x0, x1, sums);
         let yu = u64::from(y);
         Self {
@@ -97,7 +102,7 @@ impl Acc {
 
     /// Adds the run `[x0, x1]` of row `y`, at or below every row added before.
     #[inline(always)]
-    fn add_run(&mut self, x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) {
+    pub(super) fn add_run(&mut self, x0: u32, x1: u32, y: u32, sums: &[(u64, u64)], border: bool) {
         let (n, sx, sxx) = run_sums(x0, x1, sums);
         let yu = u64::from(y);
         self.n += n;
@@ -113,7 +118,7 @@ impl Acc {
     }
 
     /// Takes in the sums of a label created later (so `self.first_run` stays the first run).
-    fn merge(&mut self, o: &Acc) {
+    pub(super) fn merge(&mut self, o: &Acc) {
         self.n += o.n;
         self.sx += o.sx;
         self.sy += o.sy;
@@ -132,7 +137,19 @@ impl Acc {
 pub(crate) struct Run {
     pub(crate) x0: u32,
     pub(crate) x1: u32,
-    label: u32,
+    pub(super) label: u32,
+}
+
+/// A labelling's buffers while it runs (see [`Labeller::start`]).
+pub(super) struct Work {
+    /// Every run so far, rows in order.
+    pub(super) runs: Vec<Run>,
+    /// Index of each row's first run.
+    pub(super) row_start: Vec<u32>,
+    /// Union-find over provisional labels: a root is its own parent.
+    pub(super) parent: Vec<u32>,
+    /// Each provisional label's sums (a root's hold its whole component's so far).
+    pub(super) acc: Vec<Acc>,
 }
 
 /// A reusable labeller.
@@ -202,14 +219,7 @@ impl Labeller {
                 *word = pack_word(chunk, |p| p == value);
             }
         }
-        self.label_bits(
-            |y| &bits[y * n..(y + 1) * n],
-            false,
-            width,
-            height,
-            conn,
-            &mut (),
-        );
+        self.label_bits(|y| &bits[y * n..(y + 1) * n], false, width, height, conn);
         self.scratch = bits;
         &self.components
     }
@@ -222,22 +232,8 @@ impl Labeller {
         conn: Connectivity,
     ) -> &[Component] {
         let (w, h) = (image.width(), image.height());
-        self.label_bits(|y| image.row_bits(y), value == 0, w, h, conn, &mut ());
+        self.label_bits(|y| image.row_bits(y), value == 0, w, h, conn);
         &self.components
-    }
-
-    /// Labels the light pixels of a binary image, 8-connected, as [`Labeller::label_binary`]
-    /// does, and tells `pairs` each pair of touching runs it joins on the way.
-    pub(crate) fn label_light_pairs(&mut self, image: &BinaryImage, pairs: &mut impl Pairs) {
-        let (w, h) = (image.width(), image.height());
-        self.label_bits(
-            |y| image.row_bits(y),
-            false,
-            w,
-            h,
-            Connectivity::Eight,
-            pairs,
-        );
     }
 
     /// Labels the complement of what `fg` labelled last: its runs are the gaps between
@@ -249,7 +245,7 @@ impl Labeller {
             row_start: &fg.row_start,
             width: fg.width as u32,
         };
-        self.label_rows(&mut gaps, fg.width, fg.height, conn, &mut ());
+        self.label_rows(&mut gaps, fg.width, fg.height, conn);
         &self.components
     }
 
@@ -261,44 +257,28 @@ impl Labeller {
         width: usize,
         height: usize,
         conn: Connectivity,
-        pairs: &mut impl Pairs,
     ) {
         let mut edges = std::mem::take(&mut self.edges);
         let mut rows = BitRows::new(row, invert, width, &mut edges);
-        self.label_rows(&mut rows, width, height, conn, pairs);
+        self.label_rows(&mut rows, width, height, conn);
         self.edges = edges;
     }
 
-    /// Labels the runs `src` gives, row by row, telling `pairs` each pair of touching runs.
+    /// Labels the runs `src` gives, row by row.
     fn label_rows(
         &mut self,
         src: &mut impl RowRuns,
         width: usize,
         height: usize,
         conn: Connectivity,
-        pairs: &mut impl Pairs,
     ) {
-        self.width = width;
-        self.height = height;
-        if self.sums.len() != width + 1 {
-            self.sums.clear();
-            let (mut s1, mut s2) = (0u64, 0u64);
-            for x in 0..=width as u64 {
-                self.sums.push((s1, s2));
-                (s1, s2) = (s1 + x, s2 + x * x);
-            }
-        }
-        // The buffers are worked on as locals: through `self` the compiler would reload each
-        // Vec's pointer and length after every store.
-        let mut runs = std::mem::take(&mut self.runs);
-        let mut row_start = std::mem::take(&mut self.row_start);
-        let mut parent = std::mem::take(&mut self.parent);
-        let mut acc = std::mem::take(&mut self.acc);
+        let Work {
+            mut runs,
+            mut row_start,
+            mut parent,
+            mut acc,
+        } = self.start(width, height);
         let sums = &self.sums[..];
-        runs.clear();
-        row_start.clear();
-        parent.clear();
-        acc.clear();
         let reach = u32::from(conn == Connectivity::Eight);
         let last_x = (width as u32).wrapping_sub(1);
         let last_y = (height as u32).wrapping_sub(1);
@@ -308,7 +288,6 @@ impl Labeller {
             let edge_row = yu == 0 || yu == last_y;
             let here = runs.len();
             row_start.push(here as u32);
-            pairs.row(here);
             let mut j = above.start;
             src.for_each_run(y, |x0, x1| {
                 // Runs above that touch [x0 - reach, x1 + reach].
@@ -318,7 +297,6 @@ impl Labeller {
                 let mut label = u32::MAX;
                 let mut k = j;
                 while k < above.end && runs[k].x0 <= x1 + reach {
-                    pairs.pair(k, runs[k].x0, runs[k].x1, runs.len(), x0, x1);
                     let r = find(&mut parent, runs[k].label);
                     label = if label == u32::MAX {
                         r
@@ -339,6 +317,56 @@ impl Labeller {
             });
             above = here..runs.len();
         }
+        self.end(Work {
+            runs,
+            row_start,
+            parent,
+            acc,
+        });
+    }
+
+    /// Begins a labelling of a `width x height` image: its buffers, emptied, to be worked on
+    /// as locals (through `self` the compiler would reload each Vec's pointer and length after
+    /// every store) and handed back to [`Labeller::end`].
+    pub(super) fn start(&mut self, width: usize, height: usize) -> Work {
+        self.width = width;
+        self.height = height;
+        if self.sums.len() != width + 1 {
+            self.sums.clear();
+            let (mut s1, mut s2) = (0u64, 0u64);
+            for x in 0..=width as u64 {
+                self.sums.push((s1, s2));
+                (s1, s2) = (s1 + x, s2 + x * x);
+            }
+        }
+        let mut w = Work {
+            runs: std::mem::take(&mut self.runs),
+            row_start: std::mem::take(&mut self.row_start),
+            parent: std::mem::take(&mut self.parent),
+            acc: std::mem::take(&mut self.acc),
+        };
+        w.runs.clear();
+        w.row_start.clear();
+        w.parent.clear();
+        w.acc.clear();
+        w
+    }
+
+    /// Prefix sums of `x` and `x^2` along a row of the image being labelled (see
+    /// [`Labeller::start`]).
+    pub(super) fn row_sums(&self) -> &[(u64, u64)] {
+        &self.sums
+    }
+
+    /// Ends a labelling begun by [`Labeller::start`], every row's runs in `w`: numbers the
+    /// components and keeps the buffers.
+    pub(super) fn end(&mut self, w: Work) {
+        let Work {
+            runs,
+            mut row_start,
+            parent,
+            acc,
+        } = w;
         row_start.push(runs.len() as u32);
         // A non-root's parent is a smaller label, already numbered when it is reached.
         self.remap.clear();
@@ -367,6 +395,23 @@ impl Labeller {
         self.row_start = row_start;
         self.parent = parent;
         self.acc = acc;
+    }
+
+    /// The final label of provisional label `l` of the last labelling.
+    #[inline]
+    pub(super) fn final_label(&self, l: u32) -> u32 {
+        self.remap[l as usize]
+    }
+
+    /// How many provisional labels the last labelling made.
+    pub(super) fn provisional_labels(&self) -> usize {
+        self.parent.len()
+    }
+
+    /// Whether provisional label `l` of the last labelling is its component's root.
+    #[inline]
+    pub(super) fn is_root(&self, l: u32) -> bool {
+        self.parent[l as usize] == l
     }
 
     /// The label of pixel `(x, y)` in the last call, or 0 if it is not one of the labelled
@@ -462,26 +507,6 @@ impl Labeller {
     }
 }
 
-/// What a labelling tells of the runs it joins, as it goes: row by row, and in each row, for
-/// each run left to right, every run of the row above that touches it, left to right. Runs are
-/// named by their index among all runs of the labelling (rows in order), as
-/// [`Labeller::label_of_run`] takes them once it is done.
-pub(crate) trait Pairs {
-    /// The next row's runs start at index `first`.
-    fn row(&mut self, first: usize);
-    /// The run `[a0, a1]` at index `above`, in the row above, touches the run `[b0, b1]` at
-    /// index `here`.
-    fn pair(&mut self, above: usize, a0: u32, a1: u32, here: usize, b0: u32, b1: u32);
-}
-
-/// Nothing to tell.
-impl Pairs for () {
-    #[inline(always)]
-    fn row(&mut self, _: usize) {}
-    #[inline(always)]
-    fn pair(&mut self, _: usize, _: u32, _: u32, _: usize, _: u32, _: u32) {}
-}
-
 /// Where a labelling's runs come from: `for_each_run(y, f)` calls `f(x0, x1)` for each run of
 /// row `y`, left to right.
 trait RowRuns {
@@ -555,7 +580,7 @@ impl RowRuns for Gaps<'_> {
 /// # Panics
 /// If `edges` is shorter than `width + 1`.
 #[inline]
-fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> usize {
+pub(super) fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> usize {
     let flip = if invert { u64::MAX } else { 0 };
     let tail = match width % 64 {
         0 => u64::MAX,
@@ -583,7 +608,7 @@ fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> us
 }
 
 /// Joins two roots, keeping the smaller label and its sums; returns the root.
-fn join(parent: &mut [u32], acc: &mut [Acc], a: u32, b: u32) -> u32 {
+pub(super) fn join(parent: &mut [u32], acc: &mut [Acc], a: u32, b: u32) -> u32 {
     if a == b {
         return a;
     }
@@ -595,7 +620,7 @@ fn join(parent: &mut [u32], acc: &mut [Acc], a: u32, b: u32) -> u32 {
 }
 
 /// Root of `l` with path halving.
-fn find(parent: &mut [u32], mut l: u32) -> u32 {
+pub(super) fn find(parent: &mut [u32], mut l: u32) -> u32 {
     while parent[l as usize] != l {
         let p = parent[l as usize];
         parent[l as usize] = parent[p as usize];

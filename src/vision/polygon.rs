@@ -24,199 +24,305 @@
 //! traced points (the tests compare them on every boundary of random images, where the walk's
 //! are the reference, and the peer test with OpenCV's contour moments).
 //!
-//! Which dark component a piece belongs to: the piece after a quadrilateral holds the top row's
-//! gap after that quadrilateral's top run when the run ends at its east corner and the next
-//! quadrilateral starts at least two pixels further on, else the bottom row's gap after its
-//! bottom run (when the top run ends there but the next quadrilateral starts at its end, that
-//! one shares the top run and touches it only diagonally, and the piece is the triangle under
-//! the shared corner).
+//! Which dark component a piece belongs to comes with the pairs: the dark pixels of both rows
+//! between two consecutive quadrilaterals of a strip are 4-connected through the strip, and
+//! the piece between the two is theirs. That is also all the 4-connection between the two
+//! rows, so the same pass labels the dark pixels (see [`PolygonSweep::run`]): no second pass
+//! over the runs, and no list of quadrilaterals kept for a later one.
 
-use super::label::{Labeller, Pairs};
+use super::binary::BinaryImage;
+use super::label::{Acc, Labeller, Run, Work, find, join, run_edges};
 use super::moments::PolygonSums;
 
-/// No dark piece (the first quadrilateral of a strip has none west of it).
-const NO_PIECE: u32 = u32::MAX;
+/// No label yet.
+const NONE: u32 = u32::MAX;
 
-/// One light quadrilateral of a strip, and the dark piece west of it.
-#[derive(Debug, Clone, Copy)]
-struct Quad {
-    /// Top x and lean (`-1, 0, 1`) of its west and east sides.
-    west: (i32, i32),
-    east: (i32, i32),
-    /// Its bottom run, by index among the light labelling's runs.
-    run: u32,
-    /// The gap the dark piece west of it holds: twice its index among its row's gaps after
-    /// runs, plus one for the bottom row; [`NO_PIECE`] for none.
-    piece: u32,
-}
-
-/// The last quadrilateral of the strip being paired: its east side's top x, whether its top
-/// run ends there, and the indices of its top and bottom runs in their rows.
-#[derive(Debug, Clone, Copy)]
-struct East {
-    top_x: i32,
-    ends: bool,
-    top: usize,
-    bottom: usize,
-}
-
-/// The sums of each light and each dark component's part of the enclosed regions, with the
-/// buffers kept between frames.
-///
-/// Two steps: [`Labeller::label_light_pairs`] hands every pair of touching light runs to the
-/// sweep as it joins them ([`Pairs`]), which makes them quadrilaterals and notes which gap each
-/// dark piece between them is; once the dark labelling is done too, [`PolygonSweep::sum`] adds
-/// them up by label. So the runs are paired once, by the labelling, not again here.
+/// The light and dark labellings of a binary image and the sums of each light and each dark
+/// component's part of the enclosed regions, in one pass over its rows, with the buffers kept
+/// between frames.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct PolygonSweep {
-    /// Per light label (from 1), then per dark label (from `dark`, which is one past the last
-    /// light label), its sums; index 0 is a sink for sides with nothing on one hand.
-    sums: Vec<PolygonSums>,
-    dark: usize,
-    /// Every strip's quadrilaterals, strip after strip.
-    quads: Vec<Quad>,
-    /// Where row `y`'s quadrilaterals (the strip from row `y - 1` to row `y`) start in `quads`.
-    strips: Vec<u32>,
-    /// The first run of the row above and of the row being paired, by index.
-    top_first: usize,
-    bottom_first: usize,
-    east: Option<East>,
+    /// Per provisional light and dark label, the sums of its quadrilaterals or pieces (a
+    /// root's hold its whole component's so far: they are merged as the labels join).
+    light_sums: Vec<PolygonSums>,
+    dark_sums: Vec<PolygonSums>,
+    /// The same per final label, from 1 (index 0 unused).
+    light: Vec<PolygonSums>,
+    dark: Vec<PolygonSums>,
+    /// Where a row's bits change.
+    edges: Vec<u32>,
+}
+
+/// The dark labelling while the sweep runs, with its pieces' sums.
+struct Dark<'a> {
+    w: Work,
+    sums: &'a mut Vec<PolygonSums>,
+    /// Prefix sums for the runs' raster moments (see [`Labeller::row_sums`]).
+    row: &'a [(u64, u64)],
+}
+
+impl Dark<'_> {
+    /// The root of the dark component of gap `gap` (an index among the dark runs), joined with
+    /// `root` ([`NONE`] for none yet).
+    #[inline(always)]
+    fn join_gap(&mut self, root: u32, gap: usize) -> u32 {
+        let r = find(&mut self.w.parent, self.w.runs[gap].label);
+        if root == NONE {
+            r
+        } else {
+            join_with_sums(&mut self.w.parent, &mut self.w.acc, self.sums, root, r)
+        }
+    }
+
+    /// Adds the gap `[x0, x1]` of row `y` to `root`, or to a new label when `root` is
+    /// [`NONE`]; returns the root.
+    #[inline(always)]
+    fn push_gap(&mut self, root: u32, x0: u32, x1: u32, y: u32, border: bool) -> u32 {
+        let index = self.w.runs.len() as u32;
+        let label = if root == NONE {
+            let l = self.w.parent.len() as u32;
+            self.w.parent.push(l);
+            self.w
+                .acc
+                .push(Acc::of_run(index, (x0, x1, y), self.row, border));
+            self.sums.push(PolygonSums::default());
+            l
+        } else {
+            self.w.acc[root as usize].add_run(x0, x1, y, self.row, border);
+            root
+        };
+        self.w.runs.push(Run { x0, x1, label });
+        label
+    }
+}
+
+/// [`join`], taking in the polygon sums of the label that stops being a root too.
+#[inline(always)]
+fn join_with_sums(
+    parent: &mut [u32],
+    acc: &mut [Acc],
+    sums: &mut [PolygonSums],
+    a: u32,
+    b: u32,
+) -> u32 {
+    let lo = join(parent, acc, a, b);
+    if a != b {
+        let hi = a.max(b);
+        let h = sums[hi as usize];
+        sums[lo as usize].add(&h);
+    }
+    lo
+}
+
+/// Where a row's gaps lie: after run `t` of `runs` (from `-1`, the gap before the first run),
+/// `[start, end)`, empty when there is none; `next_x0` is where the run after the last of
+/// `runs` starts (the row's width at its end).
+#[inline(always)]
+fn gap_after(runs: &[Run], t: isize, next_x0: u32) -> (u32, u32) {
+    let start = if t < 0 { 0 } else { runs[t as usize].x1 + 1 };
+    let end = match runs.get((t + 1) as usize) {
+        Some(r) => r.x0,
+        None => next_x0,
+    };
+    (start, end)
+}
+
+/// The west and east sides of the quadrilateral of light run `[a0, a1]` over `[b0, b1]`:
+/// each side's sums west of it, in the strip (see the module's notes).
+#[inline(always)]
+fn sides(a: &Run, b0: u32, b1: u32) -> (PolygonSums, PolygonSums) {
+    let (a0, a1, b0, b1) = (a.x0 as i64, a.x1 as i64, i64::from(b0), i64::from(b1));
+    let (tl, bl) = (a0.max(b0 - 1), b0.max(a0 - 1));
+    let (tr, br) = (a1.min(b1 + 1), b1.min(a1 + 1));
+    (
+        PolygonSums::west_of(tl, bl - tl),
+        PolygonSums::west_of(tr, br - tr),
+    )
 }
 
 impl PolygonSweep {
-    /// Reserves room for `components` labels of each kind and images of `width x height`.
+    /// Reserves room for `components` labels of each kind and runs of images of
+    /// `width x height`.
     pub(crate) fn reserve(&mut self, components: usize, width: usize, height: usize) {
-        self.sums.reserve(2 * components + 2);
-        // A run pair every 16 pixels, a noisy frame's; more grows the buffer once.
-        self.quads.reserve(width * height / 16);
-        self.strips.reserve(height);
+        self.light.reserve(components + 1);
+        self.dark.reserve(components + 1);
+        // Provisional labels: a run starts at most every other pixel.
+        self.light_sums.reserve(width * height / 2 + 1);
+        self.dark_sums.reserve(width * height / 2 + 1);
+        self.edges.reserve(width + 1);
     }
 
-    /// Forgets the last image's pairs, before [`Labeller::label_light_pairs`] hands over the
-    /// next one's.
-    pub(crate) fn begin(&mut self) {
-        self.quads.clear();
-        self.strips.clear();
-        self.east = None;
-    }
-
-    /// Sums the parts of light components of `fg`, whose pairs were handed over since
-    /// [`PolygonSweep::begin`] (8-connected), and of dark components of `bg`, which must be
-    /// [`Labeller::label_gaps`] of `fg` (4-connected): the gaps after `fg`'s runs are found by
-    /// index.
-    pub(crate) fn sum(&mut self, fg: &Labeller, bg: &Labeller) {
-        self.dark = fg.components().len() + 1;
-        self.sums.clear();
-        self.sums.resize(
-            self.dark + bg.components().len() + 1,
-            PolygonSums::default(),
-        );
-        let dark = self.dark as u32;
-        let end = self.quads.len() as u32;
-        for y in 1..self.strips.len() {
-            let (s, e) = (
-                self.strips[y] as usize,
-                self.strips.get(y + 1).copied().unwrap_or(end) as usize,
-            );
-            if s == e {
+    /// Labels the light pixels of `image` into `fg` (8-connected) and the dark ones into
+    /// `bg` (4-connected, its runs the gaps between `fg`'s, as [`Labeller::label_gaps`] gives
+    /// them) and sums each component's part of the regions the boundaries enclose.
+    ///
+    /// The dark labelling comes from the light one's pairs: in the strip between two rows,
+    /// the dark pixels of both rows between two consecutive quadrilaterals (a *stretch*) are
+    /// one 4-connected set, and that is all the 4-connection there is between the rows (a
+    /// light run with no light 8-neighbour below has dark all along under it, and so joins the
+    /// gaps on either side of it). So each stretch joins its gaps in the row above and gives
+    /// its gaps in the row below their label, and the dark piece between the quadrilaterals
+    /// is that label's.
+    pub(crate) fn run(&mut self, image: &BinaryImage, fg: &mut Labeller, bg: &mut Labeller) {
+        let (width, height) = (image.width(), image.height());
+        let mut f = fg.start(width, height);
+        let row = fg.row_sums();
+        self.light_sums.clear();
+        self.dark_sums.clear();
+        let mut d = Dark {
+            w: bg.start(width, height),
+            sums: &mut self.dark_sums,
+            row,
+        };
+        let light_sums = &mut self.light_sums;
+        let edges = &mut self.edges;
+        edges.resize(width + 1, 0);
+        let w = width as u32;
+        let last_x = w.wrapping_sub(1);
+        let last_y = (height as u32).wrapping_sub(1);
+        let border = |edge_row: bool, x0: u32, x1: u32| edge_row || x0 == 0 || x1 == last_x;
+        for y in 0..height {
+            let yu = y as u32;
+            let edge_row = yu == 0 || yu == last_y;
+            let n = run_edges(image.row_bits(y), false, width, edges);
+            let here = f.runs.len();
+            f.row_start.push(here as u32);
+            d.w.row_start.push(d.w.runs.len() as u32);
+            if y == 0 {
+                // No row above: every run and every gap starts a label.
+                let mut x = 0;
+                for e in edges[..n].chunks_exact(2) {
+                    let (x0, x1) = (e[0], e[1] - 1);
+                    if x0 > x {
+                        d.push_gap(NONE, x, x0 - 1, 0, true);
+                    }
+                    let label = f.parent.len() as u32;
+                    f.parent.push(label);
+                    let index = f.runs.len() as u32;
+                    f.acc.push(Acc::of_run(index, (x0, x1, 0), row, true));
+                    light_sums.push(PolygonSums::default());
+                    f.runs.push(Run { x0, x1, label });
+                    x = x1 + 1;
+                }
+                if x < w {
+                    d.push_gap(NONE, x, last_x, 0, true);
+                }
                 continue;
             }
-            // A strip with a pair has a run in each row: where each row's gaps after its runs
-            // start, by index among the dark labelling's runs.
-            let gaps = [
-                fg.gap_after(bg, y - 1, fg.row_start(y - 1)),
-                fg.gap_after(bg, y, fg.row_start(y)),
-            ];
-            let label = |q: &Quad| {
-                let piece = if q.piece == NO_PIECE {
-                    0
+            let top_start = f.row_start[y - 1] as usize;
+            let y0 = y as i64 - 1;
+            // The row above's gap after its run `t` is dark run `top_gap + t` (`t` from -1).
+            let top_lead = f.runs[top_start..here].first().is_none_or(|r| r.x0 > 0);
+            let top_gap = d.w.row_start[y - 1] as isize + isize::from(top_lead);
+            // The last quadrilateral's top and bottom runs (by index in their rows, -1 before
+            // the first) and its east side.
+            let (mut ti, mut bi) = (-1isize, -1isize);
+            let mut last_east: Option<PolygonSums> = None;
+            let mut j = top_start;
+            for (b, e) in edges[..n].chunks_exact(2).enumerate() {
+                let (x0, x1) = (e[0], e[1] - 1);
+                // Runs above that touch [x0 - 1, x1 + 1].
+                while j < here && f.runs[j].x1 + 1 < x0 {
+                    j += 1;
+                }
+                let mut label = NONE;
+                let mut k = j;
+                while k < here && f.runs[k].x0 <= x1 + 1 {
+                    let a = f.runs[k];
+                    let (west, east) = sides(&a, x0, x1);
+                    // The stretch since the last quadrilateral: the gaps after the row above's
+                    // runs up to this one's top run, and after the row's runs up to this run.
+                    let tk = (k - top_start) as isize;
+                    let mut root = NONE;
+                    for t in ti..tk {
+                        let (s, e) = gap_after(&f.runs[top_start..here], t, w);
+                        if s < e {
+                            root = d.join_gap(root, (top_gap + t) as usize);
+                        }
+                    }
+                    for t in bi..b as isize {
+                        let (s, e) = gap_after(&f.runs[here..], t, x0);
+                        if s < e {
+                            root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
+                        }
+                    }
+                    // The dark piece between the two quadrilaterals (none west of the first).
+                    if let Some(le) = last_east
+                        && root != NONE
+                    {
+                        d.sums[root as usize].add(&west.minus(&le).down(y0));
+                    }
+                    let r = find(&mut f.parent, a.label);
+                    label = if label == NONE {
+                        r
+                    } else {
+                        join_with_sums(&mut f.parent, &mut f.acc, light_sums, label, r)
+                    };
+                    light_sums[label as usize].add(&east.minus(&west).down(y0));
+                    (ti, bi, last_east) = (tk, b as isize, Some(east));
+                    k += 1;
+                }
+                let bd = border(edge_row, x0, x1);
+                if label == NONE {
+                    label = f.parent.len() as u32;
+                    f.parent.push(label);
+                    let index = f.runs.len() as u32;
+                    f.acc.push(Acc::of_run(index, (x0, x1, yu), row, bd));
+                    light_sums.push(PolygonSums::default());
                 } else {
-                    let gap = gaps[(q.piece & 1) as usize] + (q.piece >> 1) as usize;
-                    dark + bg.label_of_run(gap)
-                };
-                (fg.label_of_run(q.run as usize), piece)
-            };
-            sum_strip(&mut self.sums, &self.quads[s..e], label, y as i64 - 1);
+                    f.acc[label as usize].add_run(x0, x1, yu, row, bd);
+                }
+                f.runs.push(Run { x0, x1, label });
+            }
+            // The stretch after the last quadrilateral, to the end of both rows: outside every
+            // boundary, so it adds no sums, but its gaps are one dark set all the same.
+            let mut root = NONE;
+            for t in ti..(here - top_start) as isize {
+                let (s, e) = gap_after(&f.runs[top_start..here], t, w);
+                if s < e {
+                    root = d.join_gap(root, (top_gap + t) as usize);
+                }
+            }
+            for t in bi..(f.runs.len() - here) as isize {
+                let (s, e) = gap_after(&f.runs[here..], t, w);
+                if s < e {
+                    root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
+                }
+            }
+        }
+        let Dark { w: dark_work, .. } = d;
+        fg.end(f);
+        bg.end(dark_work);
+        Self::by_label(&mut self.light, &self.light_sums, fg);
+        Self::by_label(&mut self.dark, &self.dark_sums, bg);
+    }
+
+    /// Each component's sums, by final label, from its root's.
+    fn by_label(out: &mut Vec<PolygonSums>, sums: &[PolygonSums], l: &Labeller) {
+        out.clear();
+        out.resize(l.components().len() + 1, PolygonSums::default());
+        for p in 0..l.provisional_labels() as u32 {
+            if l.is_root(p) {
+                out[l.final_label(p) as usize] = sums[p as usize];
+            }
         }
     }
 
     /// The sums of light label `label`'s quadrilaterals.
     pub(crate) fn light(&self, label: u32) -> PolygonSums {
-        self.sums[label as usize]
+        self.light[label as usize]
     }
 
     /// The sums of dark label `label`'s pieces.
     pub(crate) fn dark(&self, label: u32) -> PolygonSums {
-        self.sums[self.dark + label as usize]
-    }
-}
-
-impl Pairs for PolygonSweep {
-    #[inline(always)]
-    fn row(&mut self, first: usize) {
-        self.strips.push(self.quads.len() as u32);
-        self.top_first = self.bottom_first;
-        self.bottom_first = first;
-        self.east = None;
-    }
-
-    /// The pair `[a0, a1]` over `[b0, b1]` as a quadrilateral, and which gap the dark piece
-    /// since the last one holds (see the module's notes).
-    #[inline(always)]
-    fn pair(&mut self, above: usize, a0: u32, a1: u32, here: usize, b0: u32, b1: u32) {
-        let (a0, a1, b0, b1) = (a0 as i32, a1 as i32, b0 as i32, b1 as i32);
-        let (tl, bl) = (a0.max(b0 - 1), b0.max(a0 - 1));
-        let (tr, br) = (a1.min(b1 + 1), b1.min(a1 + 1));
-        let piece = match self.east {
-            Some(e) if e.ends && tl - e.top_x >= 2 => (e.top as u32) << 1,
-            Some(e) => (e.bottom as u32) << 1 | 1,
-            None => NO_PIECE,
-        };
-        self.quads.push(Quad {
-            west: (tl, bl - tl),
-            east: (tr, br - tr),
-            run: here as u32,
-            piece,
-        });
-        self.east = Some(East {
-            top_x: tr,
-            ends: tr == a1,
-            top: above - self.top_first,
-            bottom: here - self.bottom_first,
-        });
-    }
-}
-
-/// Adds each quadrilateral of the strip from row `y0` to `y0 + 1`, and the dark piece west of
-/// it, to their accumulators (`label` gives a quadrilateral's light and its piece's, 0 for
-/// none).
-#[inline]
-fn sum_strip(
-    sums: &mut [PolygonSums],
-    quads: &[Quad],
-    label: impl Fn(&Quad) -> (u32, u32),
-    y0: i64,
-) {
-    // Worked out, not looked up: a table by lean and x (92 KiB for a 640-pixel row) was as
-    // fast frame after frame but, with the caches cold between frames 8 ms apart as the
-    // camera sends them, made the sums two and a half times slower.
-    let side = |(p, d): (i32, i32)| PolygonSums::west_of(i64::from(p), i64::from(d));
-    // The first quadrilateral's piece is the sink's, so what it takes away is moot.
-    let mut last_east = PolygonSums::default();
-    for q in quads {
-        let (light, piece) = label(q);
-        let (w, e) = (side(q.west), side(q.east));
-        // Moving down is linear: the differences are moved, not each side.
-        sums[light as usize].add(&e.minus(&w).down(y0));
-        sums[piece as usize].add(&w.minus(&last_east).down(y0));
-        last_east = e;
+        self.dark[label as usize]
     }
 }
 
 #[cfg(test)]
 mod tests {
     use crate::vision::test_image::img;
-    use crate::vision::{BinaryImage, BoundaryKind, Moments, Tracer};
+    use crate::vision::{BinaryImage, BoundaryKind, Connectivity, Labeller, Moments, Tracer};
 
     /// Moments of the boundaries `find` gives, without any walk.
     fn found(rows: &[&str]) -> Vec<(BoundaryKind, Moments)> {
@@ -225,6 +331,48 @@ mod tests {
         let bs = t.find(&BinaryImage::from_mask(&im, w, h));
         assert!(bs.iter().all(|b| !b.is_traced()));
         bs.iter().map(|b| (b.kind, b.moments())).collect()
+    }
+
+    #[test]
+    fn one_pass_labellings_equal_each_polarity_labelled_alone() {
+        // The sweep's light and dark labellings against the byte labeller's of each polarity
+        // (8-connected light, 4-connected dark), which reads the pixels, not the runs: the
+        // same components in the same order, and every pixel's label.
+        let mut next = crate::vision::test_image::xorshift(0x2545_f491);
+        let mut t = Tracer::new();
+        let (mut light, mut dark) = (Labeller::new(), Labeller::new());
+        let sizes = [
+            (1, 1),
+            (1, 7),
+            (7, 1),
+            (5, 4),
+            (64, 3),
+            (65, 9),
+            (130, 17),
+            (37, 23),
+        ];
+        for (case, &(w, h)) in sizes.iter().cycle().take(64).enumerate() {
+            // Densities from sparse specks to nearly solid.
+            let keep = 1 + (case % 7) as u32;
+            let im: Vec<u8> = (0..w * h).map(|_| u8::from(next() % 8 < keep)).collect();
+            t.find(&BinaryImage::from_mask(&im, w, h));
+            let want_light = light.label(&im, w, h, 1, Connectivity::Eight);
+            assert_eq!(
+                t.foreground().components(),
+                want_light,
+                "{w}x{h} case {case}"
+            );
+            let want_dark = dark.label(&im, w, h, 0, Connectivity::Four);
+            assert_eq!(
+                t.background().components(),
+                want_dark,
+                "{w}x{h} case {case}"
+            );
+            for (y, x) in (0..h).flat_map(|y| (0..w).map(move |x| (y, x))) {
+                assert_eq!(t.foreground().label_at(x, y), light.label_at(x, y));
+                assert_eq!(t.background().label_at(x, y), dark.label_at(x, y));
+            }
+        }
     }
 
     fn moments(m: [f64; 6]) -> Moments {

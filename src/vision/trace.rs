@@ -15,7 +15,7 @@
 //! one-pixel lines (traced out and back) and spurs end correctly.
 
 use super::binary::BinaryImage;
-use super::label::{Connectivity, Labeller};
+use super::label::Labeller;
 use super::moments::{Moments, PolygonSums};
 use super::polygon::PolygonSweep;
 
@@ -154,10 +154,8 @@ impl Tracer {
     pub fn find(&mut self, bin: &BinaryImage) -> &[Boundary] {
         self.boundaries.clear();
         self.starts.clear();
-        // The light labelling hands the sweep every pair of touching runs as it joins them.
-        self.sweep.begin();
-        self.fg.label_light_pairs(bin, &mut self.sweep);
-        self.bg.label_gaps(&self.fg, Connectivity::Four);
+        // Both labellings and every component's part of the enclosed regions, in one pass.
+        self.sweep.run(bin, &mut self.fg, &mut self.bg);
         // Holes: background components clear of the border, grouped by the component around
         // them. The pixel west of a hole's first pixel is foreground (a background one would
         // belong to the hole) and is where its trace starts, with the hole behind it (east).
@@ -192,7 +190,6 @@ impl Tracer {
         self.outer_of.clear();
         // Each boundary starts with its own component's part of what it encloses; what the
         // boundaries inside it enclose is added below.
-        self.sweep.sum(&self.fg, &self.bg);
         let blank = |kind, component, hole, parent, sums| Boundary {
             kind,
             component,
