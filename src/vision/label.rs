@@ -608,6 +608,7 @@ pub(super) fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [
 }
 
 /// Joins two roots, keeping the smaller label and its sums; returns the root.
+#[inline]
 pub(super) fn join(parent: &mut [u32], acc: &mut [Acc], a: u32, b: u32) -> u32 {
     if a == b {
         return a;

@@ -51,6 +51,8 @@ pub(crate) struct PolygonSweep {
     dark: Vec<PolygonSums>,
     /// Where a row's bits change.
     edges: Vec<u32>,
+    /// The light runs of the row being swept.
+    row: Vec<Run>,
 }
 
 /// The dark labelling while the sweep runs, with its pieces' sums.
@@ -150,6 +152,7 @@ impl PolygonSweep {
         self.light_sums.reserve(width * height / 2 + 1);
         self.dark_sums.reserve(width * height / 2 + 1);
         self.edges.reserve(width + 1);
+        self.row.reserve(width / 2 + 1);
     }
 
     /// Labels the light pixels of `image` into `fg` (8-connected) and the dark ones into
@@ -211,37 +214,41 @@ impl PolygonSweep {
             }
             let top_start = f.row_start[y - 1] as usize;
             let y0 = y as i64 - 1;
+            // The row above's runs, and this row's so far (moved to the rest at its end): two
+            // slices, so that indexing them within their lengths needs no bounds checks.
+            let top = &f.runs[top_start..];
+            let cur = &mut self.row;
+            cur.clear();
             // The row above's gap after its run `t` is dark run `top_gap + t` (`t` from -1).
-            let top_lead = f.runs[top_start..here].first().is_none_or(|r| r.x0 > 0);
+            let top_lead = top.first().is_none_or(|r| r.x0 > 0);
             let top_gap = d.w.row_start[y - 1] as isize + isize::from(top_lead);
             // The last quadrilateral's top and bottom runs (by index in their rows, -1 before
             // the first) and its east side.
             let (mut ti, mut bi) = (-1isize, -1isize);
             let mut last_east: Option<PolygonSums> = None;
-            let mut j = top_start;
+            let mut j = 0;
             for (b, e) in edges[..n].chunks_exact(2).enumerate() {
                 let (x0, x1) = (e[0], e[1] - 1);
                 // Runs above that touch [x0 - 1, x1 + 1].
-                while j < here && f.runs[j].x1 + 1 < x0 {
+                while j < top.len() && top[j].x1 + 1 < x0 {
                     j += 1;
                 }
                 let mut label = NONE;
                 let mut k = j;
-                while k < here && f.runs[k].x0 <= x1 + 1 {
-                    let a = f.runs[k];
+                while k < top.len() && top[k].x0 <= x1 + 1 {
+                    let a = top[k];
                     let (west, east) = sides(&a, x0, x1);
                     // The stretch since the last quadrilateral: the gaps after the row above's
                     // runs up to this one's top run, and after the row's runs up to this run.
-                    let tk = (k - top_start) as isize;
                     let mut root = NONE;
-                    for t in ti..tk {
-                        let (s, e) = gap_after(&f.runs[top_start..here], t, w);
+                    for t in ti..k as isize {
+                        let (s, e) = gap_after(top, t, w);
                         if s < e {
                             root = d.join_gap(root, (top_gap + t) as usize);
                         }
                     }
                     for t in bi..b as isize {
-                        let (s, e) = gap_after(&f.runs[here..], t, x0);
+                        let (s, e) = gap_after(cur, t, x0);
                         if s < e {
                             root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
                         }
@@ -259,36 +266,37 @@ impl PolygonSweep {
                         join_with_sums(&mut f.parent, &mut f.acc, light_sums, label, r)
                     };
                     light_sums[label as usize].add(&east.minus(&west).down(y0));
-                    (ti, bi, last_east) = (tk, b as isize, Some(east));
+                    (ti, bi, last_east) = (k as isize, b as isize, Some(east));
                     k += 1;
                 }
                 let bd = border(edge_row, x0, x1);
                 if label == NONE {
                     label = f.parent.len() as u32;
                     f.parent.push(label);
-                    let index = f.runs.len() as u32;
+                    let index = (here + cur.len()) as u32;
                     f.acc.push(Acc::of_run(index, (x0, x1, yu), row, bd));
                     light_sums.push(PolygonSums::default());
                 } else {
                     f.acc[label as usize].add_run(x0, x1, yu, row, bd);
                 }
-                f.runs.push(Run { x0, x1, label });
+                cur.push(Run { x0, x1, label });
             }
             // The stretch after the last quadrilateral, to the end of both rows: outside every
             // boundary, so it adds no sums, but its gaps are one dark set all the same.
             let mut root = NONE;
-            for t in ti..(here - top_start) as isize {
-                let (s, e) = gap_after(&f.runs[top_start..here], t, w);
+            for t in ti..top.len() as isize {
+                let (s, e) = gap_after(top, t, w);
                 if s < e {
                     root = d.join_gap(root, (top_gap + t) as usize);
                 }
             }
-            for t in bi..(f.runs.len() - here) as isize {
-                let (s, e) = gap_after(&f.runs[here..], t, w);
+            for t in bi..cur.len() as isize {
+                let (s, e) = gap_after(cur, t, w);
                 if s < e {
                     root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
                 }
             }
+            f.runs.extend_from_slice(cur);
         }
         let Dark { w: dark_work, .. } = d;
         fg.end(f);
