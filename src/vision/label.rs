@@ -460,9 +460,10 @@ impl Labeller {
         self.row_runs(y).first().is_none_or(|r| r.x0 > 0)
     }
 
-    /// In `gaps`, the labelling of this one's gaps ([`Labeller::label_gaps`]): the index among
-    /// its runs of the gap just after run `run` (an index among this labelling's runs) of row
-    /// `y`. With `run` the row's first run, that is where the row's gaps after runs start.
+    /// In `gaps`, the labelling of this one's gaps ([`Labeller::label_gaps`], or the polygon
+    /// sweep's dark labelling, whose runs are the same): the index among its runs of the gap
+    /// just after run `run` (an index among this labelling's runs) of row `y`. With `run` the
+    /// row's first run, that is where the row's gaps after runs start.
     #[inline]
     pub(crate) fn gap_after(&self, gaps: &Labeller, y: usize, run: usize) -> usize {
         gaps.row_start(y) + (run - self.row_start(y)) + usize::from(self.starts_with_gap(y))
