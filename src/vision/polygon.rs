@@ -142,6 +142,73 @@ fn sides(a: &Run, b0: u32, b1: u32) -> (PolygonSums, PolygonSums) {
     )
 }
 
+/// The strip between the row above and the row being swept, as the sweep crosses it.
+struct Strip<'r, B> {
+    /// The row above's runs.
+    top: &'r [Run],
+    /// The dark run index of the row above's gap after its run `t` is `top_gap + t`.
+    top_gap: isize,
+    width: u32,
+    /// The row being swept, and the row above's `y` as the sums take it.
+    y: u32,
+    y0: i64,
+    /// Whether a run `[x0, x1]` of the row touches the image border.
+    bordered: B,
+    /// The last quadrilateral's top and bottom runs (by index in their rows, -1 before the
+    /// first) and its east side.
+    ti: isize,
+    bi: isize,
+    last_east: Option<PolygonSums>,
+}
+
+impl<B: Fn(u32, u32) -> bool> Strip<'_, B> {
+    /// The quadrilateral of the row above's run `k` over the row's run `b`, `[x0, x1]` (after
+    /// the runs `cur`): joins the stretch before it, adds the dark piece between it and the
+    /// last quadrilateral to the stretch's label, and returns the quadrilateral's sums.
+    #[inline(always)]
+    fn quad(
+        &mut self,
+        d: &mut Dark<'_>,
+        cur: &[Run],
+        k: usize,
+        b: usize,
+        x0: u32,
+        x1: u32,
+    ) -> PolygonSums {
+        let (west, east) = sides(&self.top[k], x0, x1);
+        let root = self.join(d, k as isize, cur, b as isize, x0);
+        // None west of the first quadrilateral.
+        if let Some(le) = self.last_east
+            && root != NONE
+        {
+            d.sums[root as usize].add(&west.minus(&le).down(self.y0));
+        }
+        (self.ti, self.bi, self.last_east) = (k as isize, b as isize, Some(east));
+        east.minus(&west).down(self.y0)
+    }
+
+    /// Joins the stretch from the last quadrilateral: the gaps after the row above's runs up
+    /// to run `tk`, and after the row's runs `cur` up to run `bk` (the run after `cur` starting
+    /// at `next_x0`); returns its dark label ([`NONE`] for a stretch with no gap).
+    #[inline(always)]
+    fn join(&self, d: &mut Dark<'_>, tk: isize, cur: &[Run], bk: isize, next_x0: u32) -> u32 {
+        let mut root = NONE;
+        for t in self.ti..tk {
+            let (s, e) = gap_after(self.top, t, self.width);
+            if s < e {
+                root = d.join_gap(root, (self.top_gap + t) as usize);
+            }
+        }
+        for t in self.bi..bk {
+            let (s, e) = gap_after(cur, t, next_x0);
+            if s < e {
+                root = d.push_gap(root, s, e - 1, self.y, (self.bordered)(s, e - 1));
+            }
+        }
+        root
+    }
+}
+
 impl PolygonSweep {
     /// Reserves room for `components` labels of each kind and runs of images of
     /// `width x height`.
@@ -221,11 +288,17 @@ impl PolygonSweep {
             cur.clear();
             // The row above's gap after its run `t` is dark run `top_gap + t` (`t` from -1).
             let top_lead = top.first().is_none_or(|r| r.x0 > 0);
-            let top_gap = d.w.row_start[y - 1] as isize + isize::from(top_lead);
-            // The last quadrilateral's top and bottom runs (by index in their rows, -1 before
-            // the first) and its east side.
-            let (mut ti, mut bi) = (-1isize, -1isize);
-            let mut last_east: Option<PolygonSums> = None;
+            let mut strip = Strip {
+                top,
+                top_gap: d.w.row_start[y - 1] as isize + isize::from(top_lead),
+                width: w,
+                y: yu,
+                bordered: |x0, x1| edge_row || x0 == 0 || x1 == last_x,
+                y0,
+                ti: -1,
+                bi: -1,
+                last_east: None,
+            };
             let mut j = 0;
             for (b, e) in edges[..n].chunks_exact(2).enumerate() {
                 let (x0, x1) = (e[0], e[1] - 1);
@@ -233,69 +306,38 @@ impl PolygonSweep {
                 while j < top.len() && top[j].x1 + 1 < x0 {
                     j += 1;
                 }
-                let mut label = NONE;
-                let mut k = j;
-                while k < top.len() && top[k].x0 <= x1 + 1 {
-                    let a = top[k];
-                    let (west, east) = sides(&a, x0, x1);
-                    // The stretch since the last quadrilateral: the gaps after the row above's
-                    // runs up to this one's top run, and after the row's runs up to this run.
-                    let mut root = NONE;
-                    for t in ti..k as isize {
-                        let (s, e) = gap_after(top, t, w);
-                        if s < e {
-                            root = d.join_gap(root, (top_gap + t) as usize);
-                        }
-                    }
-                    for t in bi..b as isize {
-                        let (s, e) = gap_after(cur, t, x0);
-                        if s < e {
-                            root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
-                        }
-                    }
-                    // The dark piece between the two quadrilaterals (none west of the first).
-                    if let Some(le) = last_east
-                        && root != NONE
-                    {
-                        d.sums[root as usize].add(&west.minus(&le).down(y0));
-                    }
-                    let r = find(&mut f.parent, a.label);
-                    label = if label == NONE {
-                        r
-                    } else {
-                        join_with_sums(&mut f.parent, &mut f.acc, light_sums, label, r)
-                    };
-                    light_sums[label as usize].add(&east.minus(&west).down(y0));
-                    (ti, bi, last_east) = (k as isize, b as isize, Some(east));
-                    k += 1;
-                }
                 let bd = border(edge_row, x0, x1);
-                if label == NONE {
-                    label = f.parent.len() as u32;
+                let mut k = j;
+                // The first run above that touches this one gives it its label, each further
+                // one joins it (apart: a branch on "first or not" in one loop was mispredicted
+                // as often as the number of runs above changes).
+                let label = if k < top.len() && top[k].x0 <= x1 + 1 {
+                    let sums = strip.quad(&mut d, cur, k, b, x0, x1);
+                    let mut label = find(&mut f.parent, top[k].label);
+                    light_sums[label as usize].add(&sums);
+                    k += 1;
+                    while k < top.len() && top[k].x0 <= x1 + 1 {
+                        let sums = strip.quad(&mut d, cur, k, b, x0, x1);
+                        let r = find(&mut f.parent, top[k].label);
+                        label = join_with_sums(&mut f.parent, &mut f.acc, light_sums, label, r);
+                        light_sums[label as usize].add(&sums);
+                        k += 1;
+                    }
+                    f.acc[label as usize].add_run(x0, x1, yu, row, bd);
+                    label
+                } else {
+                    let label = f.parent.len() as u32;
                     f.parent.push(label);
                     let index = (here + cur.len()) as u32;
                     f.acc.push(Acc::of_run(index, (x0, x1, yu), row, bd));
                     light_sums.push(PolygonSums::default());
-                } else {
-                    f.acc[label as usize].add_run(x0, x1, yu, row, bd);
-                }
+                    label
+                };
                 cur.push(Run { x0, x1, label });
             }
             // The stretch after the last quadrilateral, to the end of both rows: outside every
             // boundary, so it adds no sums, but its gaps are one dark set all the same.
-            let mut root = NONE;
-            for t in ti..top.len() as isize {
-                let (s, e) = gap_after(top, t, w);
-                if s < e {
-                    root = d.join_gap(root, (top_gap + t) as usize);
-                }
-            }
-            for t in bi..cur.len() as isize {
-                let (s, e) = gap_after(cur, t, w);
-                if s < e {
-                    root = d.push_gap(root, s, e - 1, yu, border(edge_row, s, e - 1));
-                }
-            }
+            strip.join(&mut d, top.len() as isize, cur, cur.len() as isize, w);
             f.runs.extend_from_slice(cur);
         }
         let Dark { w: dark_work, .. } = d;
