@@ -118,7 +118,7 @@ impl Acc {
     }
 
     /// Takes in the sums of a label created later (so `self.first_run` stays the first run).
-    pub(super) fn merge(&mut self, o: &Acc) {
+    fn merge(&mut self, o: &Acc) {
         self.n += o.n;
         self.sx += o.sx;
         self.sy += o.sy;

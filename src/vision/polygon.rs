@@ -82,13 +82,8 @@ impl Dark<'_> {
     fn push_gap(&mut self, root: u32, x0: u32, x1: u32, y: u32, border: bool) -> u32 {
         let index = self.w.runs.len() as u32;
         let label = if root == NONE {
-            let l = self.w.parent.len() as u32;
-            self.w.parent.push(l);
-            self.w
-                .acc
-                .push(Acc::of_run(index, (x0, x1, y), self.row, border));
-            self.sums.push(PolygonSums::default());
-            l
+            let first = Acc::of_run(index, (x0, x1, y), self.row, border);
+            new_label(&mut self.w.parent, &mut self.w.acc, self.sums, first)
         } else {
             self.w.acc[root as usize].add_run(x0, x1, y, self.row, border);
             root
@@ -96,6 +91,22 @@ impl Dark<'_> {
         self.w.runs.push(Run { x0, x1, label });
         label
     }
+}
+
+/// A new provisional label whose first run has the sums `first`; returns it.
+#[inline(always)]
+fn new_label(
+    parent: &mut Vec<u32>,
+    acc: &mut Vec<Acc>,
+    sums: &mut Vec<PolygonSums>,
+    first: Acc,
+) -> u32 {
+    let l = parent.len() as u32;
+    // `first` first: kept past another push, its 72 bytes would go through the stack.
+    acc.push(first);
+    parent.push(l);
+    sums.push(PolygonSums::default());
+    l
 }
 
 /// [`join`], taking in the polygon sums of the label that stops being a root too.
@@ -250,7 +261,6 @@ impl PolygonSweep {
         let w = width as u32;
         let last_x = w.wrapping_sub(1);
         let last_y = (height as u32).wrapping_sub(1);
-        let border = |edge_row: bool, x0: u32, x1: u32| edge_row || x0 == 0 || x1 == last_x;
         for y in 0..height {
             let yu = y as u32;
             let edge_row = yu == 0 || yu == last_y;
@@ -259,23 +269,18 @@ impl PolygonSweep {
             f.row_start.push(here as u32);
             d.w.row_start.push(d.w.runs.len() as u32);
             if y == 0 {
-                // No row above: every run and every gap starts a label.
-                let mut x = 0;
+                // No row above: every run and every gap starts a label of its own.
                 for e in edges[..n].chunks_exact(2) {
                     let (x0, x1) = (e[0], e[1] - 1);
-                    if x0 > x {
-                        d.push_gap(NONE, x, x0 - 1, 0, true);
-                    }
-                    let label = f.parent.len() as u32;
-                    f.parent.push(label);
-                    let index = f.runs.len() as u32;
-                    f.acc.push(Acc::of_run(index, (x0, x1, 0), row, true));
-                    light_sums.push(PolygonSums::default());
+                    let first = Acc::of_run(f.runs.len() as u32, (x0, x1, 0), row, true);
+                    let label = new_label(&mut f.parent, &mut f.acc, light_sums, first);
                     f.runs.push(Run { x0, x1, label });
-                    x = x1 + 1;
                 }
-                if x < w {
-                    d.push_gap(NONE, x, last_x, 0, true);
+                for t in -1..f.runs.len() as isize {
+                    let (s, e) = gap_after(&f.runs, t, w);
+                    if s < e {
+                        d.push_gap(NONE, s, e - 1, 0, true);
+                    }
                 }
                 continue;
             }
@@ -293,7 +298,7 @@ impl PolygonSweep {
                 top_gap: d.w.row_start[y - 1] as isize + isize::from(top_lead),
                 width: w,
                 y: yu,
-                bordered: |x0, x1| edge_row || x0 == 0 || x1 == last_x,
+                bordered: move |x0, x1| edge_row || x0 == 0 || x1 == last_x,
                 y0,
                 ti: -1,
                 bi: -1,
@@ -306,7 +311,7 @@ impl PolygonSweep {
                 while j < top.len() && top[j].x1 + 1 < x0 {
                     j += 1;
                 }
-                let bd = border(edge_row, x0, x1);
+                let bd = (strip.bordered)(x0, x1);
                 let mut k = j;
                 // The first run above that touches this one gives it its label, each further
                 // one joins it (apart: a branch on "first or not" in one loop was mispredicted
@@ -326,12 +331,8 @@ impl PolygonSweep {
                     f.acc[label as usize].add_run(x0, x1, yu, row, bd);
                     label
                 } else {
-                    let label = f.parent.len() as u32;
-                    f.parent.push(label);
-                    let index = (here + cur.len()) as u32;
-                    f.acc.push(Acc::of_run(index, (x0, x1, yu), row, bd));
-                    light_sums.push(PolygonSums::default());
-                    label
+                    let first = Acc::of_run((here + cur.len()) as u32, (x0, x1, yu), row, bd);
+                    new_label(&mut f.parent, &mut f.acc, light_sums, first)
                 };
                 cur.push(Run { x0, x1, label });
             }
