@@ -140,17 +140,26 @@ impl Clahe {
                 }
                 let lut = &mut self.luts[(j * tx + i) * 256..(j * tx + i + 1) * 256];
                 // The running sum first, then its scaling in a loop without a dependency from
-                // level to level, which the compiler turns into vector arithmetic.
-                let mut cumulative = [0f32; 256];
-                let mut sum = 0i32;
-                for (c, &h) in cumulative.iter_mut().zip(&hist) {
-                    sum += h;
-                    // Exact: the sum is at most the tile's area.
-                    *c = sum as f32;
+                // level to level, which the compiler turns into vector arithmetic. The sum runs
+                // as four chains, one per quarter of the levels, each quarter then offset by
+                // the ones before: the same sums, without 256 adds each waiting on the last.
+                let mut cumulative = [0i32; 256];
+                let mut chains = [0i32; 4];
+                for k in 0..64 {
+                    for (q, chain) in chains.iter_mut().enumerate() {
+                        *chain += hist[64 * q + k];
+                        cumulative[64 * q + k] = *chain;
+                    }
+                }
+                let mut offset = 0;
+                for (quarter, chain) in cumulative.chunks_exact_mut(64).zip(chains) {
+                    quarter.iter_mut().for_each(|c| *c += offset);
+                    offset += chain;
                 }
                 for (l, &c) in lut.iter_mut().zip(&cumulative) {
-                    // `c * lut_scale` lies in [0, 255] (to rounding): no saturation below zero.
-                    *l = round_half_even(c * lut_scale).min(255) as u8;
+                    // Exact in `f32`: the sum is at most the tile's area. `c * lut_scale` lies
+                    // in [0, 255] (to rounding): no saturation below zero.
+                    *l = round_half_even(c as f32 * lut_scale).min(255) as u8;
                 }
             }
         }

@@ -12,6 +12,7 @@
 //! between calls, so labelling frame after frame allocates nothing once they have grown.
 
 use super::binary::{BinaryImage, pack_word, words_per_row};
+use super::edges::{EDGES_SLACK, run_edges};
 use super::moments::Moments;
 
 /// Which neighbours join pixels into one component.
@@ -41,7 +42,9 @@ pub struct Component {
 impl Component {
     /// Pixel count.
     pub fn area(&self) -> u64 {
-        self.moments.m00 as u64
+        // A count, far below 2^63: a signed conversion is one instruction, an unsigned one
+        // several.
+        (self.moments.m00 as i64).max(0) as u64
     }
 }
 
@@ -117,6 +120,12 @@ impl Acc {
         self.border |= border;
     }
 
+    /// Marks the label's component as touching the image border.
+    #[inline(always)]
+    pub(super) fn mark_border(&mut self) {
+        self.border = true;
+    }
+
     /// Takes in the sums of a label created later (so `self.first_run` stays the first run).
     fn merge(&mut self, o: &Acc) {
         self.n += o.n;
@@ -167,7 +176,7 @@ pub struct Labeller {
     first_runs: Vec<u32>,
     /// Bit rows of the last [`Labeller::label`] image.
     scratch: Vec<u64>,
-    /// Where a row's bits change (see [`run_edges`]).
+    /// Where a row's bits change (see `run_edges`).
     edges: Vec<u32>,
     /// Prefix sums of `x` and `x^2` along a row, for closed-form run moments.
     sums: Vec<(u64, u64)>,
@@ -397,21 +406,11 @@ impl Labeller {
         self.acc = acc;
     }
 
-    /// The final label of provisional label `l` of the last labelling.
-    #[inline]
-    pub(super) fn final_label(&self, l: u32) -> u32 {
-        self.remap[l as usize]
-    }
-
-    /// How many provisional labels the last labelling made.
-    pub(super) fn provisional_labels(&self) -> usize {
-        self.parent.len()
-    }
-
-    /// Whether provisional label `l` of the last labelling is its component's root.
-    #[inline]
-    pub(super) fn is_root(&self, l: u32) -> bool {
-        self.parent[l as usize] == l
+    /// The root provisional label of each component of the last labelling, in label order:
+    /// its first run's (that run starts a label of its own, before any other of the
+    /// component's, and a join keeps the smaller label).
+    pub(super) fn roots(&self) -> impl Iterator<Item = u32> + '_ {
+        self.first_runs.iter().map(|&r| self.runs[r as usize].label)
     }
 
     /// The label of pixel `(x, y)` in the last call, or 0 if it is not one of the labelled
@@ -524,8 +523,9 @@ struct BitRows<'e, R> {
 
 impl<'e, R> BitRows<'e, R> {
     fn new(row: R, invert: bool, width: usize, edges: &'e mut Vec<u32>) -> Self {
-        // A row of `width` pixels changes at most `width + 1` times.
-        edges.resize(width + 1, 0);
+        // A row of `width` pixels changes at most `width + 1` times; the slack lets
+        // `run_edges` write sixteen at a time.
+        edges.resize(width + 1 + EDGES_SLACK, 0);
         Self {
             row,
             invert,
@@ -570,42 +570,6 @@ impl RowRuns for Gaps<'_> {
             x = next;
         }
     }
-}
-
-/// Writes where a row of `width` pixels, stored 64 to a word with the bits past the width
-/// clear, changes between clear and set bits (set and clear, when `invert`) to `edges`: each
-/// run `[x0, x1]` of set bits gives `x0` and `x1 + 1`, left to right. Returns how many were
-/// written. The changes come a word at a time (`w ^ (w << 1 | carry)`), so the branches follow
-/// the words, not each run: on a noisy row a branch per run would be mispredicted often.
-///
-/// # Panics
-/// If `edges` is shorter than `width + 1`.
-#[inline]
-pub(super) fn run_edges(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> usize {
-    let flip = if invert { u64::MAX } else { 0 };
-    let tail = match width % 64 {
-        0 => u64::MAX,
-        r => (1u64 << r) - 1,
-    };
-    let last = words.len().wrapping_sub(1);
-    let (mut n, mut carry) = (0, 0);
-    for (i, &w) in words.iter().enumerate() {
-        let w = (w ^ flip) & if i == last { tail } else { u64::MAX };
-        let mut t = w ^ (w << 1 | carry);
-        carry = w >> 63;
-        let base = i as u32 * 64;
-        while t != 0 {
-            edges[n] = base + t.trailing_zeros();
-            n += 1;
-            t &= t - 1;
-        }
-    }
-    if carry != 0 {
-        // A run up to the last pixel of a row whose width is a multiple of 64.
-        edges[n] = width as u32;
-        n += 1;
-    }
-    n
 }
 
 /// Joins two roots, keeping the smaller label and its sums; returns the root.
@@ -662,42 +626,6 @@ mod tests {
         // The complement: the gap columns and the corner hole.
         let bg = l.label(&im, w, h, 0, Connectivity::Eight);
         assert_eq!(bg.iter().map(|c| c.area()).sum::<u64>(), 15 - 9);
-    }
-
-    #[test]
-    fn runs_of_bit_rows_agree_with_a_plain_scan() {
-        let pattern = [0u8, 1, 1, 0, 0, 0, 1, 1, 1, 1];
-        for width in [1usize, 5, 63, 64, 65, 127, 128, 129, 200] {
-            for phase in 0..10 {
-                let row: Vec<u8> = (0..width)
-                    .map(|i| pattern[(i * 7 + phase) % 10] | u8::from(i % 64 > 40))
-                    .collect();
-                let bin = BinaryImage::from_mask(&row, width, 1);
-                for invert in [false, true] {
-                    let want_value = u8::from(!invert);
-                    let mut want = Vec::new();
-                    let mut x = 0;
-                    while x < width {
-                        if row[x] == want_value {
-                            let x0 = x;
-                            while x < width && row[x] == want_value {
-                                x += 1;
-                            }
-                            want.push((x0 as u32, x as u32 - 1));
-                        } else {
-                            x += 1;
-                        }
-                    }
-                    let mut edges = vec![0; width + 1];
-                    let n = run_edges(bin.row_bits(0), invert, width, &mut edges);
-                    let got: Vec<(u32, u32)> = edges[..n]
-                        .chunks_exact(2)
-                        .map(|e| (e[0], e[1] - 1))
-                        .collect();
-                    assert_eq!(got, want, "width {width} phase {phase} invert {invert}");
-                }
-            }
-        }
     }
 
     #[test]

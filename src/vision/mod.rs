@@ -10,6 +10,7 @@
 
 mod binary;
 mod clahe;
+mod edges;
 mod eye;
 mod gray;
 mod label;

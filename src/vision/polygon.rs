@@ -31,7 +31,8 @@
 //! over the runs, and no list of quadrilaterals kept for a later one.
 
 use super::binary::BinaryImage;
-use super::label::{Acc, Labeller, Run, Work, find, join, run_edges};
+use super::edges::{EDGES_SLACK, run_edges};
+use super::label::{Acc, Labeller, Run, Work, find, join};
 use super::moments::PolygonSums;
 
 /// No label yet.
@@ -77,15 +78,16 @@ impl Dark<'_> {
     }
 
     /// Adds the gap `[x0, x1]` of row `y` to `root`, or to a new label when `root` is
-    /// [`NONE`]; returns the root.
+    /// [`NONE`]; returns the root. (Whether it touches the border is marked after the row,
+    /// see [`mark_border`].)
     #[inline(always)]
-    fn push_gap(&mut self, root: u32, x0: u32, x1: u32, y: u32, border: bool) -> u32 {
+    fn push_gap(&mut self, root: u32, x0: u32, x1: u32, y: u32) -> u32 {
         let index = self.w.runs.len() as u32;
         let label = if root == NONE {
-            let first = Acc::of_run(index, (x0, x1, y), self.row, border);
+            let first = Acc::of_run(index, (x0, x1, y), self.row, false);
             new_label(&mut self.w.parent, &mut self.w.acc, self.sums, first)
         } else {
-            self.w.acc[root as usize].add_run(x0, x1, y, self.row, border);
+            self.w.acc[root as usize].add_run(x0, x1, y, self.row, false);
             root
         };
         self.w.runs.push(Run { x0, x1, label });
@@ -127,6 +129,27 @@ fn join_with_sums(
     lo
 }
 
+/// Marks the components of a row's runs `runs` that touch the image border: all of them in
+/// the first and the last row (`edge_row`), else a first run from `x = 0` and a last one to
+/// `last_x`, the only ones that can. (A test on every run as it is labelled cost more.)
+#[inline(always)]
+fn mark_border(parent: &mut [u32], acc: &mut [Acc], runs: &[Run], edge_row: bool, last_x: u32) {
+    let mut mark = |r: &Run| {
+        let root = find(parent, r.label);
+        acc[root as usize].mark_border();
+    };
+    if edge_row {
+        runs.iter().for_each(&mut mark);
+        return;
+    }
+    if let Some(r) = runs.first().filter(|r| r.x0 == 0) {
+        mark(r);
+    }
+    if let Some(r) = runs.last().filter(|r| r.x1 == last_x) {
+        mark(r);
+    }
+}
+
 /// Where a row's gaps lie: after run `t` of `runs` (from `-1`, the gap before the first run),
 /// `[start, end)`, empty when there is none; `next_x0` is where the run after the last of
 /// `runs` starts (the row's width at its end).
@@ -154,17 +177,17 @@ fn sides(a: &Run, b0: u32, b1: u32) -> (PolygonSums, PolygonSums) {
 }
 
 /// The strip between the row above and the row being swept, as the sweep crosses it.
-struct Strip<'r, B> {
+struct Strip<'r> {
     /// The row above's runs.
     top: &'r [Run],
     /// The dark run index of the row above's gap after its run `t` is `top_gap + t`.
     top_gap: isize,
-    width: u32,
+    /// The runs `t` of the row above with a gap after them, `[lo, hi)`: every one but maybe
+    /// the first (`-1`, the gap before the first run) and the last.
+    top_gaps: (isize, isize),
     /// The row being swept, and the row above's `y` as the sums take it.
     y: u32,
     y0: i64,
-    /// Whether a run `[x0, x1]` of the row touches the image border.
-    bordered: B,
     /// The last quadrilateral's top and bottom runs (by index in their rows, -1 before the
     /// first) and its east side.
     ti: isize,
@@ -172,7 +195,7 @@ struct Strip<'r, B> {
     last_east: Option<PolygonSums>,
 }
 
-impl<B: Fn(u32, u32) -> bool> Strip<'_, B> {
+impl Strip<'_> {
     /// The quadrilateral of the row above's run `k` over the row's run `b`, `[x0, x1]` (after
     /// the runs `cur`): joins the stretch before it, adds the dark piece between it and the
     /// last quadrilateral to the stretch's label, and returns the quadrilateral's sums.
@@ -204,16 +227,14 @@ impl<B: Fn(u32, u32) -> bool> Strip<'_, B> {
     #[inline(always)]
     fn join(&self, d: &mut Dark<'_>, tk: isize, cur: &[Run], bk: isize, next_x0: u32) -> u32 {
         let mut root = NONE;
-        for t in self.ti..tk {
-            let (s, e) = gap_after(self.top, t, self.width);
-            if s < e {
-                root = d.join_gap(root, (self.top_gap + t) as usize);
-            }
+        let (lo, hi) = self.top_gaps;
+        for t in self.ti.max(lo)..tk.min(hi) {
+            root = d.join_gap(root, (self.top_gap + t) as usize);
         }
         for t in self.bi..bk {
             let (s, e) = gap_after(cur, t, next_x0);
             if s < e {
-                root = d.push_gap(root, s, e - 1, self.y, (self.bordered)(s, e - 1));
+                root = d.push_gap(root, s, e - 1, self.y);
             }
         }
         root
@@ -229,7 +250,7 @@ impl PolygonSweep {
         // Provisional labels: a run starts at most every other pixel.
         self.light_sums.reserve(width * height / 2 + 1);
         self.dark_sums.reserve(width * height / 2 + 1);
-        self.edges.reserve(width + 1);
+        self.edges.reserve(width + 1 + EDGES_SLACK);
         self.row.reserve(width / 2 + 1);
     }
 
@@ -257,7 +278,7 @@ impl PolygonSweep {
         };
         let light_sums = &mut self.light_sums;
         let edges = &mut self.edges;
-        edges.resize(width + 1, 0);
+        edges.resize(width + 1 + EDGES_SLACK, 0);
         let w = width as u32;
         let last_x = w.wrapping_sub(1);
         let last_y = (height as u32).wrapping_sub(1);
@@ -279,9 +300,17 @@ impl PolygonSweep {
                 for t in -1..f.runs.len() as isize {
                     let (s, e) = gap_after(&f.runs, t, w);
                     if s < e {
-                        d.push_gap(NONE, s, e - 1, 0, true);
+                        d.push_gap(NONE, s, e - 1, 0);
                     }
                 }
+                let dark_here = d.w.row_start[0] as usize;
+                mark_border(
+                    &mut d.w.parent,
+                    &mut d.w.acc,
+                    &d.w.runs[dark_here..],
+                    true,
+                    last_x,
+                );
                 continue;
             }
             let top_start = f.row_start[y - 1] as usize;
@@ -293,12 +322,13 @@ impl PolygonSweep {
             cur.clear();
             // The row above's gap after its run `t` is dark run `top_gap + t` (`t` from -1).
             let top_lead = top.first().is_none_or(|r| r.x0 > 0);
+            let top_trail = top.last().is_none_or(|r| r.x1 < last_x);
+            let n_top = top.len() as isize;
             let mut strip = Strip {
                 top,
                 top_gap: d.w.row_start[y - 1] as isize + isize::from(top_lead),
-                width: w,
+                top_gaps: (-isize::from(top_lead), n_top - isize::from(!top_trail)),
                 y: yu,
-                bordered: move |x0, x1| edge_row || x0 == 0 || x1 == last_x,
                 y0,
                 ti: -1,
                 bi: -1,
@@ -311,7 +341,6 @@ impl PolygonSweep {
                 while j < top.len() && top[j].x1 + 1 < x0 {
                     j += 1;
                 }
-                let bd = (strip.bordered)(x0, x1);
                 let mut k = j;
                 // The first run above that touches this one gives it its label, each further
                 // one joins it (apart: a branch on "first or not" in one loop was mispredicted
@@ -328,10 +357,10 @@ impl PolygonSweep {
                         light_sums[label as usize].add(&sums);
                         k += 1;
                     }
-                    f.acc[label as usize].add_run(x0, x1, yu, row, bd);
+                    f.acc[label as usize].add_run(x0, x1, yu, row, false);
                     label
                 } else {
-                    let first = Acc::of_run((here + cur.len()) as u32, (x0, x1, yu), row, bd);
+                    let first = Acc::of_run((here + cur.len()) as u32, (x0, x1, yu), row, false);
                     new_label(&mut f.parent, &mut f.acc, light_sums, first)
                 };
                 cur.push(Run { x0, x1, label });
@@ -339,6 +368,15 @@ impl PolygonSweep {
             // The stretch after the last quadrilateral, to the end of both rows: outside every
             // boundary, so it adds no sums, but its gaps are one dark set all the same.
             strip.join(&mut d, top.len() as isize, cur, cur.len() as isize, w);
+            mark_border(&mut f.parent, &mut f.acc, cur, edge_row, last_x);
+            let dark_here = d.w.row_start[y] as usize;
+            mark_border(
+                &mut d.w.parent,
+                &mut d.w.acc,
+                &d.w.runs[dark_here..],
+                edge_row,
+                last_x,
+            );
             f.runs.extend_from_slice(cur);
         }
         let Dark { w: dark_work, .. } = d;
@@ -351,12 +389,8 @@ impl PolygonSweep {
     /// Each component's sums, by final label, from its root's.
     fn by_label(out: &mut Vec<PolygonSums>, sums: &[PolygonSums], l: &Labeller) {
         out.clear();
-        out.resize(l.components().len() + 1, PolygonSums::default());
-        for p in 0..l.provisional_labels() as u32 {
-            if l.is_root(p) {
-                out[l.final_label(p) as usize] = sums[p as usize];
-            }
-        }
+        out.push(PolygonSums::default());
+        out.extend(l.roots().map(|root| sums[root as usize]));
     }
 
     /// The sums of light label `label`'s quadrilaterals.
