@@ -95,6 +95,17 @@ impl Dark<'_> {
     }
 }
 
+impl Dark<'_> {
+    /// Marks the components of row `y`'s gaps that touch the image border (see
+    /// [`mark_border`]).
+    #[inline(always)]
+    fn mark_row_border(&mut self, y: usize, edge_row: bool, last_x: u32) {
+        let w = &mut self.w;
+        let here = w.row_start[y] as usize;
+        mark_border(&mut w.parent, &mut w.acc, &w.runs[here..], edge_row, last_x);
+    }
+}
+
 /// A new provisional label whose first run has the sums `first`; returns it.
 #[inline(always)]
 fn new_label(
@@ -303,14 +314,7 @@ impl PolygonSweep {
                         d.push_gap(NONE, s, e - 1, 0);
                     }
                 }
-                let dark_here = d.w.row_start[0] as usize;
-                mark_border(
-                    &mut d.w.parent,
-                    &mut d.w.acc,
-                    &d.w.runs[dark_here..],
-                    true,
-                    last_x,
-                );
+                d.mark_row_border(0, true, last_x);
                 continue;
             }
             let top_start = f.row_start[y - 1] as usize;
@@ -369,14 +373,7 @@ impl PolygonSweep {
             // boundary, so it adds no sums, but its gaps are one dark set all the same.
             strip.join(&mut d, top.len() as isize, cur, cur.len() as isize, w);
             mark_border(&mut f.parent, &mut f.acc, cur, edge_row, last_x);
-            let dark_here = d.w.row_start[y] as usize;
-            mark_border(
-                &mut d.w.parent,
-                &mut d.w.acc,
-                &d.w.runs[dark_here..],
-                edge_row,
-                last_x,
-            );
+            d.mark_row_border(y, edge_row, last_x);
             f.runs.extend_from_slice(cur);
         }
         let Dark { w: dark_work, .. } = d;
