@@ -24,6 +24,10 @@ pub struct Clahe {
     /// Per column segment of the current band of rows, its four tiles' table entries for
     /// each level, packed into one word (top-left, top-right, bottom-left, bottom-right).
     quads: Vec<u32>,
+    /// Per row, its two tile rows and their weights (see [`row_weights`]).
+    ys: Vec<(usize, usize, f32, f32)>,
+    /// The image size `segments`, `xa`, `xa1` and `ys` are for (`(0, 0)` before any).
+    sized: (usize, usize),
     /// Each tile's sub-histograms for a band of tile rows (see [`band_histograms`]), in 16
     /// or 32 bits by the tile's area.
     subs16: Vec<[[u16; 256]; SUBS]>,
@@ -56,6 +60,8 @@ impl Clahe {
             xa: Vec::new(),
             xa1: Vec::new(),
             quads: Vec::new(),
+            ys: Vec::new(),
+            sized: (0, 0),
             subs16: Vec::new(),
             subs32: Vec::new(),
             band: Vec::new(),
@@ -165,7 +171,73 @@ impl Clahe {
         }
         let (inv_tw, inv_th) = (1.0f32 / tw as f32, 1.0f32 / th as f32);
         // Per-column tile pair and weights, as OpenCV precomputes them (same f32 arithmetic,
-        // so the result stays bit-exact); columns sharing a tile pair form one segment.
+        // so the result stays bit-exact); columns sharing a tile pair form one segment. The
+        // same for each row. Both depend on the image's size alone: kept while it stays.
+        if self.sized != (width, height) {
+            self.sized = (width, height);
+            self.weigh(width, height, inv_tw, inv_th);
+        }
+        // With VBMI the blend reads the four tiles' tables directly, band by band of rows
+        // sharing their two tile rows and in each segment by segment: a segment's four tables
+        // are loaded into registers once for the whole band, not once a row.
+        if let Some(vbmi) = self.vbmi {
+            let mut y = 0;
+            while y < height {
+                let (ty1, ty2, _, _) = self.ys[y];
+                let end = y + self.ys[y..].partition_point(|w| (w.0, w.1) == (ty1, ty2));
+                let weights = &self.ys[y..end];
+                let (s, d) = (
+                    &src[y * width..end * width],
+                    &mut dst[y * width..end * width],
+                );
+                for &(a, b, t1, t2) in &self.segments {
+                    let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
+                    let (xa, xa1) = (&self.xa[a..b], &self.xa1[a..b]);
+                    blend_tables(vbmi, d, s, width, a, tables, xa, xa1, weights);
+                }
+                y = end;
+            }
+            return;
+        }
+        // Otherwise each band of rows gets each column segment's four tables interleaved into
+        // one word per level, so that a pixel takes one table read instead of four.
+        self.quads.resize(self.segments.len() * 256, 0);
+        let mut band = None;
+        for (y, &(ty1, ty2, ya, ya1)) in self.ys.iter().enumerate() {
+            if band != Some((ty1, ty2)) {
+                band = Some((ty1, ty2));
+                for (&(_, _, t1, t2), quad) in
+                    self.segments.iter().zip(self.quads.chunks_exact_mut(256))
+                {
+                    let [p, q, r, s] = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
+                    for (v, o) in quad.iter_mut().enumerate() {
+                        *o = u32::from_le_bytes([p[v], q[v], r[v], s[v]]);
+                    }
+                }
+            }
+            let (srow, drow) = (
+                &src[y * width..(y + 1) * width],
+                &mut dst[y * width..(y + 1) * width],
+            );
+            for (i, &(a, b, _, _)) in self.segments.iter().enumerate() {
+                let (d, s, xa, xa1) = (
+                    &mut drow[a..b],
+                    &srow[a..b],
+                    &self.xa[a..b],
+                    &self.xa1[a..b],
+                );
+                let quad = self.quads[i * 256..(i + 1) * 256]
+                    .try_into()
+                    .expect("256 entries");
+                blend(d, s, quad, xa, xa1, ya, ya1);
+            }
+        }
+    }
+
+    /// The blend's weights for images of `width x height` with tiles `1 / inv_tw` by
+    /// `1 / inv_th` pixels: each column's (and its segment), each row's.
+    fn weigh(&mut self, width: usize, height: usize, inv_tw: f32, inv_th: f32) {
+        let tx = self.tiles_x;
         self.xa.clear();
         self.xa1.clear();
         self.segments.clear();
@@ -182,48 +254,9 @@ impl Clahe {
                 _ => self.segments.push((x, x + 1, tx1, tx2)),
             }
         }
-        // With VBMI the blend reads the four tiles' tables directly; otherwise each band of
-        // rows gets each column segment's four tables interleaved into one word per level, so
-        // that a pixel takes one table read instead of four.
-        if self.vbmi.is_none() {
-            self.quads.resize(self.segments.len() * 256, 0);
-        }
-        let mut band = None;
-        for y in 0..height {
-            let (ty1, ty2, ya, ya1) = row_weights(y, inv_th, ty);
-            if self.vbmi.is_none() && band != Some((ty1, ty2)) {
-                band = Some((ty1, ty2));
-                for (&(_, _, t1, t2), quad) in
-                    self.segments.iter().zip(self.quads.chunks_exact_mut(256))
-                {
-                    let [p, q, r, s] = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
-                    for (v, o) in quad.iter_mut().enumerate() {
-                        *o = u32::from_le_bytes([p[v], q[v], r[v], s[v]]);
-                    }
-                }
-            }
-            let (srow, drow) = (
-                &src[y * width..(y + 1) * width],
-                &mut dst[y * width..(y + 1) * width],
-            );
-            for (i, &(a, b, t1, t2)) in self.segments.iter().enumerate() {
-                let (d, s, xa, xa1) = (
-                    &mut drow[a..b],
-                    &srow[a..b],
-                    &self.xa[a..b],
-                    &self.xa1[a..b],
-                );
-                if let Some(vbmi) = self.vbmi {
-                    let tables = tile_tables(&self.luts, tx, (ty1, ty2), (t1, t2));
-                    blend_tables(vbmi, d, s, tables, xa, xa1, ya, ya1);
-                } else {
-                    let quad = self.quads[i * 256..(i + 1) * 256]
-                        .try_into()
-                        .expect("256 entries");
-                    blend(d, s, quad, xa, xa1, ya, ya1);
-                }
-            }
-        }
+        self.ys.clear();
+        self.ys
+            .extend((0..height).map(|y| row_weights(y, inv_th, self.tiles_y)));
     }
 }
 
@@ -304,47 +337,64 @@ impl Vbmi {
     }
 }
 
-/// Blends one row segment from its four tiles' tables (top-left, top-right, bottom-left,
-/// bottom-right), as [`blend`] does from their interleaved words: the same arithmetic, so the
-/// same bits.
+/// Blends one column segment of a band of rows from its four tiles' tables (top-left,
+/// top-right, bottom-left, bottom-right), as [`blend`] does row by row from their interleaved
+/// words: the same arithmetic, so the same bits. `src` and `dst` are the band's rows, `stride`
+/// pixels each; the segment's pixels start at column `x0` and are as many as `xa` has weights;
+/// `weights` gives each row's tile rows and `(ya, 1 - ya)` (as [`row_weights`]).
 #[allow(clippy::too_many_arguments)]
 fn blend_tables(
     _vbmi: Vbmi,
     dst: &mut [u8],
     src: &[u8],
+    stride: usize,
+    x0: usize,
     tables: [&[u8; 256]; 4],
     xa: &[f32],
     xa1: &[f32],
-    ya: f32,
-    ya1: f32,
+    weights: &[(usize, usize, f32, f32)],
 ) {
     #[cfg(target_arch = "x86_64")]
     #[allow(unsafe_code)]
     // SAFETY: a `Vbmi` exists only where the CPU has AVX-512 F, BW, VL and VBMI.
     unsafe {
-        blend_vbmi(dst, src, tables, xa, xa1, ya, ya1)
+        blend_vbmi(dst, src, stride, x0, tables, xa, xa1, weights)
     }
     // No `Vbmi` is ever made elsewhere.
     #[cfg(not(target_arch = "x86_64"))]
-    blend_tables_body(dst, src, tables, xa, xa1, ya, ya1)
+    blend_tables_body(dst, src, stride, x0, tables, xa, xa1, weights)
 }
 
 /// [`blend_tables`] without SIMD: what other CPUs run, and what the tests hold the VBMI path to.
 #[cfg(any(test, not(target_arch = "x86_64")))]
+#[allow(clippy::too_many_arguments)]
 fn blend_tables_body(
     dst: &mut [u8],
     src: &[u8],
+    stride: usize,
+    x0: usize,
     tables: [&[u8; 256]; 4],
     xa: &[f32],
     xa1: &[f32],
-    ya: f32,
-    ya1: f32,
+    weights: &[(usize, usize, f32, f32)],
 ) {
     let [p, q, r, s] = tables;
-    blend_levels(dst, src, xa, xa1, ya, ya1, |v| {
-        let v = usize::from(v);
-        [p[v], q[v], r[v], s[v]]
-    })
+    let n = xa.len();
+    for (k, &(_, _, ya, ya1)) in weights.iter().enumerate() {
+        let at = k * stride + x0;
+        blend_levels(
+            &mut dst[at..at + n],
+            &src[at..at + n],
+            xa,
+            xa1,
+            ya,
+            ya1,
+            |v| {
+                let v = usize::from(v);
+                [p[v], q[v], r[v], s[v]]
+            },
+        )
+    }
 }
 
 /// The blend of one row segment, each pixel's four tiles' entries for its level from
@@ -382,84 +432,96 @@ fn blend_levels(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
 #[allow(unsafe_code)]
+#[allow(clippy::too_many_arguments)]
 fn blend_vbmi(
     dst: &mut [u8],
     src: &[u8],
+    stride: usize,
+    x0: usize,
     tables: [&[u8; 256]; 4],
     xa: &[f32],
     xa1: &[f32],
-    ya: f32,
-    ya1: f32,
+    weights: &[(usize, usize, f32, f32)],
 ) {
     use std::arch::x86_64::*;
-    let n = dst.len();
+    let n = xa.len();
+    let Some(last) = weights.len().checked_sub(1) else {
+        return;
+    };
+    let end = last * stride + x0 + n;
     assert!(
-        src.len() == n && xa.len() == n && xa1.len() == n,
+        xa1.len() == n && x0 + n <= stride && src.len() >= end && dst.len() >= end,
         "segment lengths"
     );
-    // SAFETY: every load and store is of lanes below `n` (the masks are cut at `n - x`), in
-    // slices of at least `n` elements (asserted above) or of 256 bytes (the tables); masked
-    // lanes are not read or written (AVX-512 fault suppression).
+    // SAFETY: every load and store is of lanes below `n` (the masks are cut at `n - x`), from
+    // the start of a row's segment, `k * stride + x0` for a row `k` of `weights`, in slices
+    // of at least `last * stride + x0 + n` bytes and `xa`, `xa1` of `n` weights (asserted
+    // above), or of 256 bytes (the tables); masked lanes are not read or written (AVX-512
+    // fault suppression).
     unsafe {
         let quarter = |t: &[u8; 256], k: usize| _mm512_loadu_si512(t.as_ptr().add(64 * k).cast());
         let tab = tables.map(|t| [quarter(t, 0), quarter(t, 1), quarter(t, 2), quarter(t, 3)]);
-        let (vya, vya1) = (_mm512_set1_ps(ya), _mm512_set1_ps(ya1));
         let rounder = _mm512_set1_ps(ROUNDER);
         let rounder_bits = _mm512_set1_epi32(ROUNDER.to_bits() as i32);
-        let mut x = 0;
-        while x < n {
-            let left = n - x;
-            let k64: __mmask64 = if left >= 64 { !0 } else { (1u64 << left) - 1 };
-            let idx = _mm512_maskz_loadu_epi8(k64, src.as_ptr().add(x).cast());
-            let upper = _mm512_movepi8_mask(idx);
-            let look = |q: &[__m512i; 4]| {
-                _mm512_mask_blend_epi8(
-                    upper,
-                    _mm512_permutex2var_epi8(q[0], idx, q[1]),
-                    _mm512_permutex2var_epi8(q[2], idx, q[3]),
-                )
-            };
-            let (a, b, c, e) = (look(&tab[0]), look(&tab[1]), look(&tab[2]), look(&tab[3]));
-            macro_rules! sixteen {
-                ($g:literal) => {
-                    if left > 16 * $g {
-                        let m = left - 16 * $g;
-                        let k16: __mmask16 = if m >= 16 { !0 } else { (1u16 << m) - 1 };
-                        let at = x + 16 * $g;
-                        let widen = |v: __m512i| {
-                            _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(
-                                _mm512_extracti32x4_epi32::<$g>(v),
-                            ))
-                        };
-                        let wa = _mm512_maskz_loadu_ps(k16, xa.as_ptr().add(at));
-                        let wa1 = _mm512_maskz_loadu_ps(k16, xa1.as_ptr().add(at));
-                        let top = _mm512_add_ps(
-                            _mm512_mul_ps(widen(a), wa1),
-                            _mm512_mul_ps(widen(b), wa),
-                        );
-                        let bottom = _mm512_add_ps(
-                            _mm512_mul_ps(widen(c), wa1),
-                            _mm512_mul_ps(widen(e), wa),
-                        );
-                        let res =
-                            _mm512_add_ps(_mm512_mul_ps(top, vya1), _mm512_mul_ps(bottom, vya));
-                        let level = _mm512_sub_epi32(
-                            _mm512_castps_si512(_mm512_add_ps(res, rounder)),
-                            rounder_bits,
-                        );
-                        _mm_mask_storeu_epi8(
-                            dst.as_mut_ptr().add(at).cast(),
-                            k16,
-                            _mm512_cvtepi32_epi8(level),
-                        );
-                    }
+        for (k, &(_, _, ya, ya1)) in weights.iter().enumerate() {
+            let (vya, vya1) = (_mm512_set1_ps(ya), _mm512_set1_ps(ya1));
+            let src = src.as_ptr().add(k * stride + x0);
+            let dst = dst.as_mut_ptr().add(k * stride + x0);
+            let mut x = 0;
+            while x < n {
+                let left = n - x;
+                let k64: __mmask64 = if left >= 64 { !0 } else { (1u64 << left) - 1 };
+                let idx = _mm512_maskz_loadu_epi8(k64, src.add(x).cast());
+                let upper = _mm512_movepi8_mask(idx);
+                let look = |q: &[__m512i; 4]| {
+                    _mm512_mask_blend_epi8(
+                        upper,
+                        _mm512_permutex2var_epi8(q[0], idx, q[1]),
+                        _mm512_permutex2var_epi8(q[2], idx, q[3]),
+                    )
                 };
+                let (a, b, c, e) = (look(&tab[0]), look(&tab[1]), look(&tab[2]), look(&tab[3]));
+                macro_rules! sixteen {
+                    ($g:literal) => {
+                        if left > 16 * $g {
+                            let m = left - 16 * $g;
+                            let k16: __mmask16 = if m >= 16 { !0 } else { (1u16 << m) - 1 };
+                            let at = x + 16 * $g;
+                            let widen = |v: __m512i| {
+                                _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(
+                                    _mm512_extracti32x4_epi32::<$g>(v),
+                                ))
+                            };
+                            let wa = _mm512_maskz_loadu_ps(k16, xa.as_ptr().add(at));
+                            let wa1 = _mm512_maskz_loadu_ps(k16, xa1.as_ptr().add(at));
+                            let top = _mm512_add_ps(
+                                _mm512_mul_ps(widen(a), wa1),
+                                _mm512_mul_ps(widen(b), wa),
+                            );
+                            let bottom = _mm512_add_ps(
+                                _mm512_mul_ps(widen(c), wa1),
+                                _mm512_mul_ps(widen(e), wa),
+                            );
+                            let res =
+                                _mm512_add_ps(_mm512_mul_ps(top, vya1), _mm512_mul_ps(bottom, vya));
+                            let level = _mm512_sub_epi32(
+                                _mm512_castps_si512(_mm512_add_ps(res, rounder)),
+                                rounder_bits,
+                            );
+                            _mm_mask_storeu_epi8(
+                                dst.add(at).cast(),
+                                k16,
+                                _mm512_cvtepi32_epi8(level),
+                            );
+                        }
+                    };
+                }
+                sixteen!(0);
+                sixteen!(1);
+                sixteen!(2);
+                sixteen!(3);
+                x += 64;
             }
-            sixteen!(0);
-            sixteen!(1);
-            sixteen!(2);
-            sixteen!(3);
-            x += 64;
         }
     }
 }
@@ -634,15 +696,52 @@ mod tests {
             for ya in [0.0f32, 0.3, 0.516_666_7, 1.0] {
                 let (mut wide, mut portable, mut words) =
                     (vec![7u8; n], vec![0u8; n], vec![0u8; n]);
+                let row = [(0, 0, ya, 1.0 - ya)];
                 match Vbmi::detect() {
-                    Some(v) => blend_tables(v, &mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya),
-                    None => blend_tables_body(&mut wide, &src, refs, &xa, &xa1, ya, 1.0 - ya),
+                    Some(v) => blend_tables(v, &mut wide, &src, n, 0, refs, &xa, &xa1, &row),
+                    None => blend_tables_body(&mut wide, &src, n, 0, refs, &xa, &xa1, &row),
                 }
-                blend_tables_body(&mut portable, &src, refs, &xa, &xa1, ya, 1.0 - ya);
+                blend_tables_body(&mut portable, &src, n, 0, refs, &xa, &xa1, &row);
                 blend_body(&mut words, &src, &quad, &xa, &xa1, ya, 1.0 - ya);
                 assert_eq!(wide, words, "n {n} ya {ya}");
                 assert_eq!(portable, words, "n {n} ya {ya}");
             }
+        }
+    }
+
+    #[test]
+    fn a_band_blends_each_row_with_its_own_weights_and_leaves_the_rest() {
+        // A segment in the middle of a band of rows (stride past its end, columns before it),
+        // blended at once, against each row blended alone from the interleaved words; the
+        // pixels outside the segment stay as they were.
+        let mut next = crate::vision::test_image::xorshift(0x1234_5679_u32);
+        let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
+        let quad: [u32; 256] = std::array::from_fn(|v| {
+            u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])
+        });
+        let refs = [&tables[0], &tables[1], &tables[2], &tables[3]];
+        let (stride, x0, n, rows) = (200, 37, 80, 6);
+        let src: Vec<u8> = (0..stride * rows).map(|_| next() as u8).collect();
+        let xa: Vec<f32> = (0..n).map(|_| (next() % 1000) as f32 / 1000.0).collect();
+        let xa1: Vec<f32> = xa.iter().map(|a| 1.0 - a).collect();
+        let weights: Vec<(usize, usize, f32, f32)> = (0..rows)
+            .map(|k| {
+                let ya = (next() % 1000) as f32 / 1000.0;
+                (k, k + 1, ya, 1.0 - ya)
+            })
+            .collect();
+        let mut band = vec![9u8; stride * rows];
+        match Vbmi::detect() {
+            Some(v) => blend_tables(v, &mut band, &src, stride, x0, refs, &xa, &xa1, &weights),
+            None => blend_tables_body(&mut band, &src, stride, x0, refs, &xa, &xa1, &weights),
+        }
+        for (k, &(_, _, ya, ya1)) in weights.iter().enumerate() {
+            let row = &band[k * stride..(k + 1) * stride];
+            let mut want = vec![0u8; n];
+            let at = k * stride + x0;
+            blend_body(&mut want, &src[at..at + n], &quad, &xa, &xa1, ya, ya1);
+            assert_eq!(&row[x0..x0 + n], &want[..], "row {k}");
+            assert!(row[..x0].iter().chain(&row[x0 + n..]).all(|&p| p == 9));
         }
     }
 
