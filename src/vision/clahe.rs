@@ -262,8 +262,9 @@ impl Clahe {
 
 /// Sub-histograms a tile's pixels are counted into, so that runs of equal pixels (most of a
 /// dim LED frame) do not wait on each other's increments: with two the tile histograms took
-/// twice as long.
-const SUBS: usize = 4;
+/// twice as long, and with four the LED stereo frame about 1 % longer than with eight (whose
+/// 16-bit counts for a band's eight tiles fill 32 KiB).
+const SUBS: usize = 8;
 
 /// The histograms of one band of tile rows, in `band` (one per tile; in 32 bits, a tile
 /// having fewer than 2^31 pixels, so that the clipping runs in vector registers): each row of
