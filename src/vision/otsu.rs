@@ -21,22 +21,24 @@ pub(crate) trait Count: Copy + Default + From<u8> + Into<u32> + std::ops::AddAss
 impl Count for u16 {}
 impl Count for u32 {}
 
-/// Adds `bytes` to the sub-histograms `h`, read eight bytes at a time, the `k`-th byte of a
-/// word counted in sub-histogram `k % S`: runs of equal bytes (most of a camera image) then
-/// do not wait on each other's increments. The counts must not overflow `T` (at most
-/// `T::MAX` bytes for each sub-histogram).
+/// Adds `bytes` to the sub-histograms `h`, `S` bytes at a time, the `k`-th byte of each
+/// counted in sub-histogram `k`: runs of equal bytes (most of a camera image) then do not wait
+/// on each other's increments. Each byte is loaded on its own (a load and an increment a
+/// pixel): taking them out of one 64-bit word by shifts costs more instructions than the
+/// loads, and took a tenth longer. The counts must not overflow `T` (at most `T::MAX` bytes
+/// for each sub-histogram).
 #[inline(always)]
 pub(crate) fn count_bytes<T: Count, const S: usize>(bytes: &[u8], h: &mut [[T; 256]; S]) {
     let one = T::from(1);
-    let mut words = bytes.chunks_exact(8);
-    for word in &mut words {
-        let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
-        for k in 0..8 {
-            h[k % S][((w >> (8 * k)) & 255) as usize] += one;
+    let mut chunks = bytes.chunks_exact(S);
+    for chunk in &mut chunks {
+        let chunk: &[u8; S] = chunk.try_into().expect("S bytes");
+        for (sub, &v) in h.iter_mut().zip(chunk) {
+            sub[usize::from(v)] += one;
         }
     }
-    for (k, &v) in words.remainder().iter().enumerate() {
-        h[k % S][usize::from(v)] += one;
+    for (sub, &v) in h.iter_mut().zip(chunks.remainder()) {
+        sub[usize::from(v)] += one;
     }
 }
 
