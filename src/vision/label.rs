@@ -406,11 +406,12 @@ impl Labeller {
         self.acc = acc;
     }
 
-    /// The root provisional label of each component of the last labelling, in label order:
-    /// its first run's (that run starts a label of its own, before any other of the
-    /// component's, and a join keeps the smaller label).
-    pub(super) fn roots(&self) -> impl Iterator<Item = u32> + '_ {
-        self.first_runs.iter().map(|&r| self.runs[r as usize].label)
+    /// The root provisional label of component `label` of the last labelling: its first
+    /// run's (that run starts a label of its own, before any other of the component's, and a
+    /// join keeps the smaller label).
+    #[inline]
+    pub(super) fn root(&self, label: u32) -> u32 {
+        self.runs[self.first_run(label)].label
     }
 
     /// The label of pixel `(x, y)` in the last call, or 0 if it is not one of the labelled

@@ -47,9 +47,6 @@ pub(crate) struct PolygonSweep {
     /// root's hold its whole component's so far: they are merged as the labels join).
     light_sums: Vec<PolygonSums>,
     dark_sums: Vec<PolygonSums>,
-    /// The same per final label, from 1 (index 0 unused).
-    light: Vec<PolygonSums>,
-    dark: Vec<PolygonSums>,
     /// Where a row's bits change.
     edges: Vec<u32>,
     /// The light runs of the row being swept.
@@ -253,11 +250,8 @@ impl Strip<'_> {
 }
 
 impl PolygonSweep {
-    /// Reserves room for `components` labels of each kind and runs of images of
-    /// `width x height`.
-    pub(crate) fn reserve(&mut self, components: usize, width: usize, height: usize) {
-        self.light.reserve(components + 1);
-        self.dark.reserve(components + 1);
+    /// Reserves room for the labels and runs of images of `width x height`.
+    pub(crate) fn reserve(&mut self, width: usize, height: usize) {
         // Provisional labels: a run starts at most every other pixel.
         self.light_sums.reserve(width * height / 2 + 1);
         self.dark_sums.reserve(width * height / 2 + 1);
@@ -379,25 +373,18 @@ impl PolygonSweep {
         let Dark { w: dark_work, .. } = d;
         fg.end(f);
         bg.end(dark_work);
-        Self::by_label(&mut self.light, &self.light_sums, fg);
-        Self::by_label(&mut self.dark, &self.dark_sums, bg);
     }
 
-    /// Each component's sums, by final label, from its root's.
-    fn by_label(out: &mut Vec<PolygonSums>, sums: &[PolygonSums], l: &Labeller) {
-        out.clear();
-        out.push(PolygonSums::default());
-        out.extend(l.roots().map(|root| sums[root as usize]));
+    /// The sums of light component `label`'s quadrilaterals (`fg` the light labelling of
+    /// the last [`PolygonSweep::run`]).
+    pub(crate) fn light(&self, fg: &Labeller, label: u32) -> PolygonSums {
+        self.light_sums[fg.root(label) as usize]
     }
 
-    /// The sums of light label `label`'s quadrilaterals.
-    pub(crate) fn light(&self, label: u32) -> PolygonSums {
-        self.light[label as usize]
-    }
-
-    /// The sums of dark label `label`'s pieces.
-    pub(crate) fn dark(&self, label: u32) -> PolygonSums {
-        self.dark[label as usize]
+    /// The sums of dark component `label`'s pieces (`bg` the dark labelling of the last
+    /// [`PolygonSweep::run`]).
+    pub(crate) fn dark(&self, bg: &Labeller, label: u32) -> PolygonSums {
+        self.dark_sums[bg.root(label) as usize]
     }
 }
 

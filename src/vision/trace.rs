@@ -116,7 +116,7 @@ impl Tracer {
         // A run starts at most every other pixel; components and holes are fewer than boundaries.
         self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
         self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
-        self.sweep.reserve(boundaries, width, height);
+        self.sweep.reserve(width, height);
         // Either lane may end up with nearly all of an image's points.
         for p in &mut self.points {
             p.reserve(points);
@@ -205,7 +205,7 @@ impl Tracer {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
             self.starts.push((c.first_pixel, 0));
-            let light = self.sweep.light(c.label);
+            let light = self.sweep.light(&self.fg, c.label);
             self.boundaries
                 .push(blank(BoundaryKind::Outer, c.label, None, None, light));
             while let Some(&&(component, hole)) = holes.peek() {
@@ -221,7 +221,7 @@ impl Tracer {
                     component,
                     Some(hole),
                     Some(outer),
-                    self.sweep.dark(hole),
+                    self.sweep.dark(&self.bg, hole),
                 ));
             }
         }
