@@ -148,11 +148,41 @@ impl BinaryImage {
 }
 
 /// Sets the bit words of the first `64 * k` pixels of a row (`k` as many whole words as the
-/// row has) to `src > threshold`, from one comparison per sixteen pixels (SSE2: `v > t` is
-/// `max(v, t + 1) == v`, its mask `pmovmskb`ed to bits). Returns how many pixels it did; the
-/// rest is the caller's.
+/// row has) to `src > threshold`: one comparison to a 64-bit mask per word where the CPU has
+/// AVX-512 BW, else one per sixteen pixels (SSE2: `v > t` is `max(v, t + 1) == v`, its mask
+/// `pmovmskb`ed to bits). Returns how many pixels it did; the rest is the caller's.
 #[cfg(target_arch = "x86_64")]
 fn threshold_words(src: &[u8], threshold: u8, bits: &mut [u64]) -> usize {
+    if std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+    {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has AVX-512 F and BW (checked just now).
+        return unsafe { threshold_words_avx512(src, threshold, bits) };
+    }
+    threshold_words_sse2(src, threshold, bits)
+}
+
+/// [`threshold_words`] a word at a time: 64 pixels loaded and compared to one mask.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[allow(unsafe_code)]
+fn threshold_words_avx512(src: &[u8], threshold: u8, bits: &mut [u64]) -> usize {
+    use std::arch::x86_64::{_mm512_cmpgt_epu8_mask, _mm512_loadu_si512, _mm512_set1_epi8};
+    let t = _mm512_set1_epi8(threshold as i8);
+    let mut done = 0;
+    for (s, word) in src.chunks_exact(64).zip(bits.iter_mut()) {
+        // SAFETY: `s` is 64 bytes, what the load reads.
+        let v = unsafe { _mm512_loadu_si512(s.as_ptr().cast()) };
+        *word = _mm512_cmpgt_epu8_mask(v, t);
+        done += 64;
+    }
+    done
+}
+
+/// [`threshold_words`] with SSE2, which every x86-64 CPU has.
+#[cfg(target_arch = "x86_64")]
+fn threshold_words_sse2(src: &[u8], threshold: u8, bits: &mut [u64]) -> usize {
     use safe_arch::{
         cmp_eq_mask_i8_m128i, load_unaligned_m128i, max_u8_m128i, move_mask_i8_m128i,
         set_splat_i8_m128i,
@@ -250,6 +280,28 @@ mod tests {
                         assert_eq!(set, x < w && want[x] == 1, "{w}x{h} threshold {t} x {x}");
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn every_instruction_set_thresholds_words_alike() {
+        // The SSE2 words, which this CPU may not take, and whichever path it does take,
+        // against the scalar packing.
+        let mut next = crate::vision::test_image::xorshift(0x0bad_5eed_u32);
+        let src: Vec<u8> = (0..640 + 17).map(|_| next() as u8).collect();
+        for t in [0u8, 1, 100, 127, 128, 254, 255] {
+            let want: Vec<u64> = src
+                .chunks_exact(64)
+                .map(|c| pack_word(c, |v| v > t))
+                .collect();
+            // Each does the whole words or (SSE2 at 255, where nothing is above) none.
+            for f in [threshold_words_sse2, threshold_words] {
+                let mut words = vec![0u64; 11];
+                let done = f(&src, t, &mut words);
+                assert!(done == 640 || (done == 0 && t == 255), "threshold {t}");
+                assert_eq!(&words[..done / 64], &want[..done / 64], "threshold {t}");
             }
         }
     }
