@@ -681,14 +681,20 @@ mod tests {
         }
     }
 
+    /// Four random tiles' tables, and the same interleaved into one word per level.
+    fn random_tables(next: &mut impl FnMut() -> u32) -> ([[u8; 256]; 4], [u32; 256]) {
+        let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
+        let quad = std::array::from_fn(|v| {
+            u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])
+        });
+        (tables, quad)
+    }
+
     #[test]
     fn tables_in_registers_blend_to_the_same_bits_as_interleaved_words() {
         // Masked chunks at every length a segment can end on, and levels in both halves.
         let mut next = crate::vision::test_image::xorshift(0x2545_f491_u32);
-        let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
-        let quad: [u32; 256] = std::array::from_fn(|v| {
-            u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])
-        });
+        let (tables, quad) = random_tables(&mut next);
         let refs = [&tables[0], &tables[1], &tables[2], &tables[3]];
         for n in [1, 15, 16, 17, 40, 63, 64, 65, 80, 130] {
             let src: Vec<u8> = (0..n).map(|_| next() as u8).collect();
@@ -716,10 +722,7 @@ mod tests {
         // blended at once, against each row blended alone from the interleaved words; the
         // pixels outside the segment stay as they were.
         let mut next = crate::vision::test_image::xorshift(0x1234_5679_u32);
-        let tables: [[u8; 256]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next() as u8));
-        let quad: [u32; 256] = std::array::from_fn(|v| {
-            u32::from_le_bytes([tables[0][v], tables[1][v], tables[2][v], tables[3][v]])
-        });
+        let (tables, quad) = random_tables(&mut next);
         let refs = [&tables[0], &tables[1], &tables[2], &tables[3]];
         let (stride, x0, n, rows) = (200, 37, 80, 6);
         let src: Vec<u8> = (0..stride * rows).map(|_| next() as u8).collect();
