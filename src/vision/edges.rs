@@ -68,12 +68,7 @@ fn changes(words: &[u64], invert: bool, width: usize, mut each: impl FnMut(u64, 
 }
 
 /// [`run_edges`] one change at a time: what every CPU can run.
-pub(super) fn run_edges_scalar(
-    words: &[u64],
-    invert: bool,
-    width: usize,
-    edges: &mut [u32],
-) -> usize {
+fn run_edges_scalar(words: &[u64], invert: bool, width: usize, edges: &mut [u32]) -> usize {
     let mut n = 0;
     let carry = changes(words, invert, width, |mut t, base| {
         while t != 0 {

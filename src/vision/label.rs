@@ -176,7 +176,7 @@ pub struct Labeller {
     first_runs: Vec<u32>,
     /// Bit rows of the last [`Labeller::label`] image.
     scratch: Vec<u64>,
-    /// Where a row's bits change (see `run_edges`).
+    /// Where a row's bits change (see [`run_edges`]).
     edges: Vec<u32>,
     /// Prefix sums of `x` and `x^2` along a row, for closed-form run moments.
     sums: Vec<(u64, u64)>,

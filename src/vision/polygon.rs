@@ -90,9 +90,7 @@ impl Dark<'_> {
         self.w.runs.push(Run { x0, x1, label });
         label
     }
-}
 
-impl Dark<'_> {
     /// Marks the components of row `y`'s gaps that touch the image border (see
     /// [`mark_border`]).
     #[inline(always)]
@@ -298,7 +296,7 @@ impl PolygonSweep {
                 // No row above: every run and every gap starts a label of its own.
                 for e in edges[..n].chunks_exact(2) {
                     let (x0, x1) = (e[0], e[1] - 1);
-                    let first = Acc::of_run(f.runs.len() as u32, (x0, x1, 0), row, true);
+                    let first = Acc::of_run(f.runs.len() as u32, (x0, x1, 0), row, false);
                     let label = new_label(&mut f.parent, &mut f.acc, light_sums, first);
                     f.runs.push(Run { x0, x1, label });
                 }
@@ -308,6 +306,7 @@ impl PolygonSweep {
                         d.push_gap(NONE, s, e - 1, 0);
                     }
                 }
+                mark_border(&mut f.parent, &mut f.acc, &f.runs, true, last_x);
                 d.mark_row_border(0, true, last_x);
                 continue;
             }
