@@ -343,6 +343,12 @@ fn features_of_images_and_bad_inputs() {
         !ok && e.contains("not a recording, and not a PNG or PGM image"),
         "{e}"
     );
+    // A PNG's name on other bytes: the decoder's reason, said once.
+    let fake = dir.path().join("fake.png");
+    std::fs::write(&fake, b"not a png at all").unwrap();
+    let (ok, _, e) = run(&["features", fake.to_str().unwrap()]);
+    assert!(!ok && e.contains("not a PNG or PGM image"), "{e}");
+    assert_eq!(e.matches("PNG signature").count(), 1, "{e}");
     let rec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/stereo-rest.mcap");
     let (ok, _, e) = run(&["features", rec.to_str().unwrap(), "--frame", "99"]);
     assert!(!ok && e.contains("no frame 99"), "{e}");

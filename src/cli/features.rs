@@ -104,9 +104,11 @@ fn load(a: &FeaturesArgs) -> anyhow::Result<Loaded> {
     if magic == *mcap::MAGIC {
         return load_recording(a);
     }
-    let img = image::open(&a.input).with_context(|| {
-        format!(
-            "{}: not a recording, and not a PNG or PGM image",
+    // The image crate's errors repeat their source in their own message: only the message is
+    // kept, so that the chain printed does not say it twice.
+    let img = image::open(&a.input).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not a recording, and not a PNG or PGM image ({e})",
             a.input.display()
         )
     })?;
