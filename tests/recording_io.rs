@@ -335,7 +335,18 @@ fn non_mcap_files_get_a_one_line_error_naming_the_file() {
     std::fs::write(&path, "hello, this is text\n").unwrap();
     let e = RecordingReader::open(&path).err().unwrap().to_string();
     assert!(
-        e.contains("notes.txt") && e.contains("not an MCAP file") && !e.contains('\n'),
+        e.contains("notes.txt")
+            && e.contains("not an MCAP file")
+            && e.contains("starts with \"hello, t\"")
+            && !e.contains('\n'),
+        "{e}"
+    );
+    // An empty file is said to be empty, not to start with nothing.
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let e = RecordingReader::open(&empty).err().unwrap().to_string();
+    assert!(
+        e.contains("empty.mcap: not an MCAP file (it is empty)"),
         "{e}"
     );
     let missing = RecordingReader::open(dir.path().join("absent.mcap"))

@@ -96,11 +96,11 @@ pub enum RecordingError {
         error: std::io::Error,
     },
     /// The file does not start with the MCAP magic.
-    #[error("{path}: not an MCAP file (it starts with {start})")]
+    #[error("{path}: not an MCAP file ({start})")]
     NotMcap {
         /// The file.
         path: PathBuf,
-        /// Its first bytes, escaped.
+        /// What it starts with (its first bytes, escaped), or that it is empty.
         start: String,
     },
     /// The file has no raw frame channel.

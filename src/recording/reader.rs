@@ -224,10 +224,12 @@ impl<R: Read> RecordingReader<R> {
                 .flat_map(|b| std::ascii::escape_default(*b))
                 .map(char::from)
                 .collect();
-            return Err(RecordingError::NotMcap {
-                path,
-                start: format!("\"{start}\""),
-            });
+            let start = if got == 0 {
+                "it is empty".to_string()
+            } else {
+                format!("it starts with \"{start}\"")
+            };
+            return Err(RecordingError::NotMcap { path, start });
         }
         let mut reader = Self {
             src,
