@@ -13,7 +13,7 @@
 
 use super::binary::{BinaryImage, pack_word, words_per_row};
 use super::edges::{EDGES_SLACK, run_edges};
-use super::moments::Moments;
+use super::moments::{Moments, PolygonSums};
 
 /// Which neighbours join pixels into one component.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,6 +65,10 @@ pub(super) struct Acc {
     first_run: u32,
     top: u32,
     border: bool,
+    /// Its part of the regions the boundaries enclose, for [`crate::vision::polygon`]'s
+    /// sweep (zero in a labelling of its own): kept beside the raster sums, so that a new
+    /// label is one push and a join one merge.
+    pub(super) sums: PolygonSums,
 }
 
 /// The number of pixels of the run `[x0, x1]` of row `y`, and their sums of `x` and `x^2`,
@@ -100,6 +104,7 @@ impl Acc {
             first_run: index,
             top: y,
             border,
+            sums: PolygonSums::default(),
         }
     }
 
@@ -138,6 +143,7 @@ impl Acc {
         self.x1 = self.x1.max(o.x1);
         self.y1 = self.y1.max(o.y1);
         self.border |= o.border;
+        self.sums.add(&o.sums);
     }
 }
 
@@ -404,6 +410,12 @@ impl Labeller {
         self.row_start = row_start;
         self.parent = parent;
         self.acc = acc;
+    }
+
+    /// The polygon sums of component `label` of the last labelling, as the sweep that made
+    /// it left them on the component's root (see [`Acc::sums`]).
+    pub(super) fn polygon_sums(&self, label: u32) -> PolygonSums {
+        self.acc[self.root(label) as usize].sums
     }
 
     /// The root provisional label of component `label` of the last labelling: its first

@@ -43,20 +43,16 @@ const NONE: u32 = u32::MAX;
 /// between frames.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct PolygonSweep {
-    /// Per provisional light and dark label, the sums of its quadrilaterals or pieces (a
-    /// root's hold its whole component's so far: they are merged as the labels join).
-    light_sums: Vec<PolygonSums>,
-    dark_sums: Vec<PolygonSums>,
     /// Where a row's bits change.
     edges: Vec<u32>,
     /// The light runs of the row being swept.
     row: Vec<Run>,
 }
 
-/// The dark labelling while the sweep runs, with its pieces' sums.
+/// The dark labelling while the sweep runs. (Each provisional label's sums of its pieces
+/// are in its [`Acc`]: a root's hold its whole component's so far, merged as labels join.)
 struct Dark<'a> {
     w: Work,
-    sums: &'a mut Vec<PolygonSums>,
     /// Prefix sums for the runs' raster moments (see [`Labeller::row_sums`]).
     row: &'a [(u64, u64)],
 }
@@ -70,7 +66,7 @@ impl Dark<'_> {
         if root == NONE {
             r
         } else {
-            join_with_sums(&mut self.w.parent, &mut self.w.acc, self.sums, root, r)
+            join(&mut self.w.parent, &mut self.w.acc, root, r)
         }
     }
 
@@ -82,7 +78,7 @@ impl Dark<'_> {
         let index = self.w.runs.len() as u32;
         let label = if root == NONE {
             let first = Acc::of_run(index, (x0, x1, y), self.row, false);
-            new_label(&mut self.w.parent, &mut self.w.acc, self.sums, first)
+            new_label(&mut self.w.parent, &mut self.w.acc, first)
         } else {
             self.w.acc[root as usize].add_run(x0, x1, y, self.row, false);
             root
@@ -103,36 +99,12 @@ impl Dark<'_> {
 
 /// A new provisional label whose first run has the sums `first`; returns it.
 #[inline(always)]
-fn new_label(
-    parent: &mut Vec<u32>,
-    acc: &mut Vec<Acc>,
-    sums: &mut Vec<PolygonSums>,
-    first: Acc,
-) -> u32 {
+fn new_label(parent: &mut Vec<u32>, acc: &mut Vec<Acc>, first: Acc) -> u32 {
     let l = parent.len() as u32;
-    // `first` first: kept past another push, its 72 bytes would go through the stack.
+    // `first` first: kept past another push, its bytes would go through the stack.
     acc.push(first);
     parent.push(l);
-    sums.push(PolygonSums::default());
     l
-}
-
-/// [`join`], taking in the polygon sums of the label that stops being a root too.
-#[inline(always)]
-fn join_with_sums(
-    parent: &mut [u32],
-    acc: &mut [Acc],
-    sums: &mut [PolygonSums],
-    a: u32,
-    b: u32,
-) -> u32 {
-    let lo = join(parent, acc, a, b);
-    if a != b {
-        let hi = a.max(b);
-        let h = sums[hi as usize];
-        sums[lo as usize].add(&h);
-    }
-    lo
 }
 
 /// Marks the components of a row's runs `runs` that touch the image border: all of them in
@@ -221,7 +193,9 @@ impl Strip<'_> {
         if let Some(le) = self.last_east
             && root != NONE
         {
-            d.sums[root as usize].add(&west.minus(&le).down(self.y0));
+            d.w.acc[root as usize]
+                .sums
+                .add(&west.minus(&le).down(self.y0));
         }
         (self.ti, self.bi, self.last_east) = (k as isize, b as isize, Some(east));
         east.minus(&west).down(self.y0)
@@ -248,11 +222,9 @@ impl Strip<'_> {
 }
 
 impl PolygonSweep {
-    /// Reserves room for the labels and runs of images of `width x height`.
-    pub(crate) fn reserve(&mut self, width: usize, height: usize) {
-        // Provisional labels: a run starts at most every other pixel.
-        self.light_sums.reserve(width * height / 2 + 1);
-        self.dark_sums.reserve(width * height / 2 + 1);
+    /// Reserves room for a row's edges and runs in images `width` pixels wide (the labels'
+    /// room is the labellers').
+    pub(crate) fn reserve(&mut self, width: usize) {
         self.edges.reserve(width + 1 + EDGES_SLACK);
         self.row.reserve(width / 2 + 1);
     }
@@ -272,14 +244,10 @@ impl PolygonSweep {
         let (width, height) = (image.width(), image.height());
         let mut f = fg.start(width, height);
         let row = fg.row_sums();
-        self.light_sums.clear();
-        self.dark_sums.clear();
         let mut d = Dark {
             w: bg.start(width, height),
-            sums: &mut self.dark_sums,
             row,
         };
-        let light_sums = &mut self.light_sums;
         let edges = &mut self.edges;
         edges.resize(width + 1 + EDGES_SLACK, 0);
         let w = width as u32;
@@ -297,7 +265,7 @@ impl PolygonSweep {
                 for e in edges[..n].chunks_exact(2) {
                     let (x0, x1) = (e[0], e[1] - 1);
                     let first = Acc::of_run(f.runs.len() as u32, (x0, x1, 0), row, false);
-                    let label = new_label(&mut f.parent, &mut f.acc, light_sums, first);
+                    let label = new_label(&mut f.parent, &mut f.acc, first);
                     f.runs.push(Run { x0, x1, label });
                 }
                 for t in -1..f.runs.len() as isize {
@@ -345,20 +313,20 @@ impl PolygonSweep {
                 let label = if k < top.len() && top[k].x0 <= x1 + 1 {
                     let sums = strip.quad(&mut d, cur, k, b, x0, x1);
                     let mut label = find(&mut f.parent, top[k].label);
-                    light_sums[label as usize].add(&sums);
+                    f.acc[label as usize].sums.add(&sums);
                     k += 1;
                     while k < top.len() && top[k].x0 <= x1 + 1 {
                         let sums = strip.quad(&mut d, cur, k, b, x0, x1);
                         let r = find(&mut f.parent, top[k].label);
-                        label = join_with_sums(&mut f.parent, &mut f.acc, light_sums, label, r);
-                        light_sums[label as usize].add(&sums);
+                        label = join(&mut f.parent, &mut f.acc, label, r);
+                        f.acc[label as usize].sums.add(&sums);
                         k += 1;
                     }
                     f.acc[label as usize].add_run(x0, x1, yu, row, false);
                     label
                 } else {
                     let first = Acc::of_run((here + cur.len()) as u32, (x0, x1, yu), row, false);
-                    new_label(&mut f.parent, &mut f.acc, light_sums, first)
+                    new_label(&mut f.parent, &mut f.acc, first)
                 };
                 cur.push(Run { x0, x1, label });
             }
@@ -377,13 +345,13 @@ impl PolygonSweep {
     /// The sums of light component `label`'s quadrilaterals (`fg` the light labelling of
     /// the last [`PolygonSweep::run`]).
     pub(crate) fn light(&self, fg: &Labeller, label: u32) -> PolygonSums {
-        self.light_sums[fg.root(label) as usize]
+        fg.polygon_sums(label)
     }
 
     /// The sums of dark component `label`'s pieces (`bg` the dark labelling of the last
     /// [`PolygonSweep::run`]).
     pub(crate) fn dark(&self, bg: &Labeller, label: u32) -> PolygonSums {
-        self.dark_sums[bg.root(label) as usize]
+        bg.polygon_sums(label)
     }
 }
 

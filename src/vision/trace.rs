@@ -116,7 +116,7 @@ impl Tracer {
         // A run starts at most every other pixel; components and holes are fewer than boundaries.
         self.fg.reserve(pixels, pixels / 2 + 1, boundaries);
         self.bg.reserve(pixels, pixels / 2 + 1, boundaries);
-        self.sweep.reserve(width, height);
+        self.sweep.reserve(width);
         // Either lane may end up with nearly all of an image's points.
         for p in &mut self.points {
             p.reserve(points);
