@@ -236,7 +236,8 @@ impl Identifier {
 
     /// For each hole: how many light regions sit in it (`child_count`), and of those of at
     /// least [`MIN_REGION`] pixels the one whose boundary encloses the most (`best_child`,
-    /// `usize::MAX` for none).
+    /// `usize::MAX` for none); and for each light component whether one of its holes has such
+    /// a region (`opens`).
     fn nest(&mut self, boundaries: &[Boundary], fg: &[Component]) {
         let light_area = |outer: usize| fg[boundaries[outer].component as usize - 1].area();
         let enclosed = |i: usize| boundaries[i].area();
@@ -244,6 +245,8 @@ impl Identifier {
         self.best_child.resize(boundaries.len(), usize::MAX);
         self.child_count.clear();
         self.child_count.resize(boundaries.len(), 0);
+        self.opens.clear();
+        self.opens.resize(fg.len() + 1, false);
         for (i, b) in boundaries.iter().enumerate() {
             if let (BoundaryKind::Outer, Some(p)) = (b.kind, b.parent) {
                 self.child_count[p] += 1;
@@ -252,6 +255,8 @@ impl Identifier {
                     && (best == usize::MAX || enclosed(i) > enclosed(best))
                 {
                     self.best_child[p] = i;
+                    // Hole `p` (a parent is a hole) now has a child to walk into.
+                    self.opens[boundaries[p].component as usize] = true;
                 }
             }
         }
@@ -301,15 +306,9 @@ impl Identifier {
         // region touching the border; when the first visible ring is cut by the border on two
         // sides (the mono camera's view), the light outside it falls apart into corner pieces
         // holding nothing, and the chain starts in the gap inside that ring.
-        // Which light components have a hole to walk into: the others (noise specks, corner
-        // pieces) have an empty chain, found without scanning the boundaries for each.
-        self.opens.clear();
-        self.opens.resize(fg.len() + 1, false);
-        for (h, b) in boundaries.iter().enumerate() {
-            if b.kind == BoundaryKind::Hole && best_child[h] != usize::MAX {
-                self.opens[b.component as usize] = true;
-            }
-        }
+        // Which light components have a hole to walk into (marked by `nest`): the others
+        // (noise specks, corner pieces) have an empty chain, found without scanning the
+        // boundaries for each.
         let mut start = None;
         self.chain.clear();
         for (i, b) in boundaries.iter().enumerate() {
