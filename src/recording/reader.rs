@@ -219,15 +219,15 @@ impl<R: Read> RecordingReader<R> {
             error: source,
         })?;
         if got < 8 || magic != *mcap::MAGIC {
-            let start: String = magic[..got]
-                .iter()
-                .flat_map(|b| std::ascii::escape_default(*b))
-                .map(char::from)
-                .collect();
             let start = if got == 0 {
                 "it is empty".to_string()
             } else {
-                format!("it starts with \"{start}\"")
+                let bytes: String = magic[..got]
+                    .iter()
+                    .flat_map(|b| std::ascii::escape_default(*b))
+                    .map(char::from)
+                    .collect();
+                format!("it starts with \"{bytes}\"")
             };
             return Err(RecordingError::NotMcap { path, start });
         }

@@ -341,18 +341,6 @@ impl PolygonSweep {
         fg.end(f);
         bg.end(dark_work);
     }
-
-    /// The sums of light component `label`'s quadrilaterals (`fg` the light labelling of
-    /// the last [`PolygonSweep::run`]).
-    pub(crate) fn light(&self, fg: &Labeller, label: u32) -> PolygonSums {
-        fg.polygon_sums(label)
-    }
-
-    /// The sums of dark component `label`'s pieces (`bg` the dark labelling of the last
-    /// [`PolygonSweep::run`]).
-    pub(crate) fn dark(&self, bg: &Labeller, label: u32) -> PolygonSums {
-        bg.polygon_sums(label)
-    }
 }
 
 #[cfg(test)]

@@ -205,7 +205,7 @@ impl Tracer {
             let outer = self.boundaries.len();
             self.outer_of.push(outer);
             self.starts.push((c.first_pixel, 0));
-            let light = self.sweep.light(&self.fg, c.label);
+            let light = self.fg.polygon_sums(c.label);
             self.boundaries
                 .push(blank(BoundaryKind::Outer, c.label, None, None, light));
             while let Some(&&(component, hole)) = holes.peek() {
@@ -221,7 +221,7 @@ impl Tracer {
                     component,
                     Some(hole),
                     Some(outer),
-                    self.sweep.dark(&self.bg, hole),
+                    self.bg.polygon_sums(hole),
                 ));
             }
         }
